@@ -1,0 +1,76 @@
+"""Shared pieces of the command line: the typer app, the warehouse option, error handling."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+from typing import Annotated, Callable, TypeVar
+
+import typer
+from rich.console import Console
+
+from hopstudy.errors import HopstudyError
+
+app = typer.Typer(
+    name="hopstudy",
+    help="Plan, ingest, review, simulate and analyse legged-robot hopping energy studies on granular media.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+protocol_app = typer.Typer(help="Check and summarise protocol files.", no_args_is_help=True)
+app.add_typer(protocol_app, name="protocol")
+
+def _console(stderr: bool = False) -> Console:
+    probe = Console(stderr=stderr)
+    width = None if probe.is_terminal else 200
+    return Console(stderr=stderr, highlight=False, soft_wrap=True, width=width)
+
+
+out = _console()
+err = _console(stderr=True)
+
+WarehouseOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--warehouse",
+        help="DuckDB warehouse file (default: $HOPSTUDY_WAREHOUSE or warehouse/hopstudy.duckdb).",
+        show_default=False,
+    ),
+]
+
+T = TypeVar("T")
+
+
+def debug_enabled() -> bool:
+    return os.environ.get("HOPSTUDY_DEBUG", "") not in ("", "0")
+
+
+def stage(fn: Callable[[], T]) -> T:
+    """Run a stage; a HopstudyError becomes one line on stderr and exit status 1."""
+    try:
+        return fn()
+    except HopstudyError as exc:
+        if debug_enabled():
+            raise
+        err.print(f"error: {exc}", markup=False)
+        raise typer.Exit(1) from None
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console entry point; `--debug` anywhere shows tracebacks."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if "--debug" in args:
+        args.remove("--debug")
+        os.environ["HOPSTUDY_DEBUG"] = "1"
+    try:
+        app(args=args, prog_name="hopstudy", standalone_mode=True)
+    except HopstudyError as exc:
+        err.print(f"error: {exc}", markup=False)
+        sys.exit(1)
+    except Exception as exc:  # one line unless --debug: the CLI's error contract
+        if debug_enabled():
+            raise
+        err.print(f"error: {type(exc).__name__}: {exc} (run with --debug for the traceback)", markup=False)
+        sys.exit(2)

@@ -1,0 +1,89 @@
+"""Commands of the foundation: protocol check, plan, sql."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from hopstudy.cli.common import WarehouseOpt, app, out, protocol_app, stage
+
+
+@protocol_app.command("check")
+def protocol_check(file: Annotated[Path, typer.Argument(help="Protocol TOML file.")]) -> None:
+    """Validate a protocol and list its conditions with converted stiffness and damping.
+
+    Example: hopstudy protocol check protocols/roberts-koditschek-2021.toml
+    """
+    from hopstudy.protocol import load_protocol
+
+    p = stage(lambda: load_protocol(file))
+    conds = p.conditions()
+    out.print(f"{file}: ok — {p.study.name}, version {p.protocol_id} (sha256 {p.sha256})")
+    out.print(f"{len(conds)} conditions; {p.experiment.jumps} jumps per experiment, {p.experiment.duration_min:g} min;"
+              f" at least {p.schedule.min_experiments_per_condition} per condition;"
+              f" energy at {p.battery.conversion_voltage_v:g} V")
+    table = Table("condition_id", "foot_radius_m", "ext. gain", "k (N/m)", "controller", "AD gain", "d_AD (kg/s)")
+    for c in conds:
+        table.add_row(c.condition_id, f"{c.foot_radius_m:g}", f"{c.extension_gain:g}",
+                      f"{c.extension_stiffness_n_per_m:.2f}", c.controller,
+                      "" if c.ad_gain is None else f"{c.ad_gain:g}",
+                      "" if c.ad_coefficient_kg_per_s is None else f"{c.ad_coefficient_kg_per_s:.2f}")
+    out.print(table)
+
+
+@app.command()
+def plan(
+    protocol: Annotated[Path, typer.Argument(help="Protocol TOML file.")],
+    days: Annotated[int, typer.Option("--days", help="Number of experiment days.")],
+    per_day: Annotated[int, typer.Option("--per-day", help="Experiments per day.")],
+    order: Annotated[str, typer.Option("--order", help="Within-day order: random, block or auto.")] = "auto",
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the randomisation.")] = 0,
+    per_condition: Annotated[
+        int | None, typer.Option("--per-condition", help="Target experiments per condition (>= the protocol's).")
+    ] = None,
+    out_dir: Annotated[Path, typer.Option("--out", help="Folder for the run sheet.")] = Path("reports/run-sheets"),
+    warehouse: WarehouseOpt = None,
+) -> None:
+    """Plan a study and write its run sheet (HTML and CSV); prints the run sheet's path.
+
+    Example: hopstudy plan protocols/roberts-koditschek-2021.toml --days 25 --per-day 12 --order auto --seed 7
+    """
+    from hopstudy.plan import plan_study
+
+    result = stage(lambda: plan_study(protocol, days, per_day, order, seed, per_condition, out_dir, warehouse))
+    out.print(f"plan {result.plan.plan_id}: {len(result.plan.slots)} experiments over {days} days"
+              f" ({'stored' if result.stored else 'already stored'} in {result.warehouse_path})")
+    out.print(f"run sheet: {result.html_path}")
+    out.print(f"run sheet (CSV): {result.csv_path}")
+
+
+@app.command()
+def sql(
+    query: Annotated[str, typer.Argument(help="SELECT statement(s) to run.")],
+    fmt: Annotated[str, typer.Option("--format", help="table, csv or json.")] = "table",
+    warehouse: WarehouseOpt = None,
+) -> None:
+    """Query the warehouse read-only.
+
+    Example: hopstudy sql "SELECT code, count(*) FROM plan_slots JOIN conditions USING (condition_id) GROUP BY 1"
+    """
+    from hopstudy.errors import HopstudyError
+    from hopstudy.store.query import read_only_query
+
+    if fmt not in ("table", "csv", "json"):
+        stage(lambda: (_ for _ in ()).throw(HopstudyError(f"sql: --format must be table, csv or json, not {fmt!r}")))
+    df = stage(lambda: read_only_query(warehouse, query))
+    if fmt == "csv":
+        typer.echo(df.to_csv(index=False), nl=False)
+    elif fmt == "json":
+        typer.echo(json.dumps(json.loads(df.to_json(orient="records", date_format="iso")), indent=None))
+    else:
+        table = Table(*[str(c) for c in df.columns])
+        for row in df.itertuples(index=False):
+            table.add_row(*["" if v is None or (isinstance(v, float) and v != v) else str(v) for v in row])
+        out.print(table)
+        out.print(f"({len(df)} rows)")

@@ -1,0 +1,17 @@
+"""User-facing errors: one line naming the file, line and reason."""
+
+from __future__ import annotations
+
+
+class HopstudyError(Exception):
+    """An error the user can act on; the CLI prints it as one line and exits non-zero."""
+
+
+class WarehouseBusy(HopstudyError):
+    """Another hopstudy process holds the warehouse."""
+
+
+def at(path: object, line: int | None, reason: str) -> HopstudyError:
+    """Build an error message of the form `path:line: reason` (line omitted when unknown)."""
+    where = f"{path}:{line}" if line is not None else f"{path}"
+    return HopstudyError(f"{where}: {reason}")

@@ -1,0 +1,155 @@
+"""DuckDB connection, process locking and versioned migrations.
+
+Every stage reaches DuckDB through a `Warehouse`. Opening one for writing applies the pending
+migrations in `migrations/` (files `NNNN_name.sql`, each applied once, recorded in
+`schema_migrations`). A second process that finds the file locked waits briefly, then gets
+`WarehouseBusy`.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Iterator
+
+import duckdb
+
+from hopstudy.errors import HopstudyError, WarehouseBusy
+
+DEFAULT_PATH = Path("warehouse") / "hopstudy.duckdb"
+_MIGRATION_NAME = re.compile(r"^(\d{4})_([a-z0-9_]+)\.sql$")
+
+
+def default_warehouse_path() -> Path:
+    """`HOPSTUDY_WAREHOUSE` if set, else `warehouse/hopstudy.duckdb` under the working directory."""
+    env = os.environ.get("HOPSTUDY_WAREHOUSE")
+    return Path(env) if env else DEFAULT_PATH
+
+
+@dataclass(frozen=True)
+class Migration:
+    version: int
+    name: str
+    sql: str
+
+
+def migrations() -> list[Migration]:
+    """The packaged migrations in version order."""
+    found = []
+    for entry in resources.files("hopstudy.store").joinpath("migrations").iterdir():
+        m = _MIGRATION_NAME.match(entry.name)
+        if m:
+            found.append(Migration(int(m.group(1)), m.group(2), entry.read_text(encoding="utf-8")))
+    found.sort(key=lambda mig: mig.version)
+    versions = [mig.version for mig in found]
+    if len(set(versions)) != len(versions):
+        raise HopstudyError(f"duplicate migration versions in hopstudy/store/migrations: {versions}")
+    return found
+
+
+def _is_lock_error(exc: Exception) -> bool:
+    text = str(exc).lower()
+    return "lock" in text and ("conflicting" in text or "could not set" in text)
+
+
+class Warehouse:
+    """One open DuckDB warehouse file (or `:memory:`)."""
+
+    def __init__(self, path: Path, con: duckdb.DuckDBPyConnection, read_only: bool):
+        self.path = path
+        self.con = con
+        self.read_only = read_only
+        self._depth = 0
+
+    @classmethod
+    def open(
+        cls, path: str | Path | None = None, read_only: bool = False, wait_s: float = 3.0
+    ) -> "Warehouse":
+        """Open (creating and migrating if needed); wait up to `wait_s` for another process's lock."""
+        target = Path(path) if path is not None else default_warehouse_path()
+        if str(target) != ":memory:":
+            if read_only and not target.exists():
+                raise HopstudyError(f"{target}: no warehouse here yet (run `hopstudy plan` or `ingest` first)")
+            target.parent.mkdir(parents=True, exist_ok=True)
+        deadline = time.monotonic() + wait_s
+        while True:
+            try:
+                con = duckdb.connect(str(target), read_only=read_only)
+                break
+            except duckdb.Error as exc:
+                if not _is_lock_error(exc):
+                    raise HopstudyError(f"{target}: cannot open warehouse: {str(exc).splitlines()[0]}") from exc
+                if time.monotonic() >= deadline:
+                    raise WarehouseBusy(
+                        f"{target}: warehouse is busy (another hopstudy process is using it); try again shortly"
+                    ) from exc
+                time.sleep(0.1)
+        wh = cls(target, con, read_only)
+        if not read_only:
+            wh.migrate()
+        return wh
+
+    def __enter__(self) -> "Warehouse":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self.con.close()
+
+    @contextmanager
+    def transaction(self) -> Iterator[duckdb.DuckDBPyConnection]:
+        """All-or-nothing block; nested use joins the outer transaction."""
+        if self._depth:
+            self._depth += 1
+            try:
+                yield self.con
+            finally:
+                self._depth -= 1
+            return
+        self.con.execute("BEGIN TRANSACTION")
+        self._depth = 1
+        try:
+            yield self.con
+        except BaseException:
+            self._depth = 0
+            self.con.execute("ROLLBACK")
+            raise
+        self._depth = 0
+        self.con.execute("COMMIT")
+
+    def schema_version(self) -> int:
+        """Highest applied migration version (0 for an empty file)."""
+        exists = self.con.execute(
+            "SELECT count(*) FROM information_schema.tables WHERE table_name = 'schema_migrations'"
+        ).fetchone()[0]
+        if not exists:
+            return 0
+        return int(self.con.execute("SELECT coalesce(max(version), 0) FROM schema_migrations").fetchone()[0])
+
+    def migrate(self) -> list[int]:
+        """Apply pending migrations, each in its own transaction; returns the versions applied."""
+        self.con.execute(
+            "CREATE TABLE IF NOT EXISTS schema_migrations ("
+            " version INTEGER PRIMARY KEY, name TEXT NOT NULL, applied_at TIMESTAMPTZ DEFAULT now())"
+        )
+        done = {row[0] for row in self.con.execute("SELECT version FROM schema_migrations").fetchall()}
+        applied = []
+        for mig in migrations():
+            if mig.version in done:
+                continue
+            with self.transaction() as con:
+                con.execute(mig.sql)
+                con.execute("INSERT INTO schema_migrations (version, name) VALUES (?, ?)", [mig.version, mig.name])
+            applied.append(mig.version)
+        return applied
+
+    def query_df(self, sql: str, params: list | None = None):
+        """Run a read query and return a pandas DataFrame."""
+        return self.con.execute(sql, params or []).df()

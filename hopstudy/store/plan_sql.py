@@ -1,0 +1,73 @@
+"""Storage of protocol versions, conditions and plans."""
+
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+
+from hopstudy.protocol import Protocol
+from hopstudy.store.db import Warehouse
+
+
+def save_protocol(wh: Warehouse, protocol: Protocol, source_path: str | None = None) -> str:
+    """Store a protocol version and its conditions once; returns its protocol_id."""
+    pid = protocol.protocol_id
+    with wh.transaction() as con:
+        if con.execute("SELECT 1 FROM protocols WHERE protocol_id = ?", [pid]).fetchone():
+            return pid
+        con.execute(
+            "INSERT INTO protocols (protocol_id, name, sha256, title, source_path, content_json)"
+            " VALUES (?, ?, ?, ?, ?, ?)",
+            [pid, protocol.study.name, protocol.sha256, protocol.study.title, source_path,
+             json.dumps(protocol.model_dump(mode="json"), sort_keys=True)],
+        )
+        rows = [
+            (c.protocol_id, c.condition_id, c.code, c.foot_radius_m, c.extension_gain,
+             c.extension_stiffness_n_per_m, c.controller, c.ad_gain, c.ad_coefficient_kg_per_s, i)
+            for i, c in enumerate(protocol.conditions())
+        ]
+        con.executemany("INSERT INTO conditions VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", rows)
+    return pid
+
+
+def load_protocol_json(wh: Warehouse, protocol_id: str | None = None) -> dict | None:
+    """The stored content of a protocol version (the newest when no id is given)."""
+    if protocol_id is None:
+        row = wh.con.execute("SELECT content_json FROM protocols ORDER BY stored_at DESC LIMIT 1").fetchone()
+    else:
+        row = wh.con.execute("SELECT content_json FROM protocols WHERE protocol_id = ?", [protocol_id]).fetchone()
+    return json.loads(row[0]) if row else None
+
+
+def save_plan(wh: Warehouse, plan_row: dict, slots: pd.DataFrame) -> bool:
+    """Store a plan and its slots; False when the identical plan is already stored."""
+    with wh.transaction() as con:
+        if con.execute("SELECT 1 FROM plans WHERE plan_id = ?", [plan_row["plan_id"]]).fetchone():
+            return False
+        con.execute(
+            "INSERT INTO plans (plan_id, protocol_id, days, per_day, order_choice, seed, min_per_condition,"
+            " plan_sha256) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+            [plan_row[k] for k in ("plan_id", "protocol_id", "days", "per_day", "order_choice", "seed",
+                                   "min_per_condition", "plan_sha256")],
+        )
+        frame = slots[["plan_id", "experiment_id", "day", "slot", "condition_id", "seed", "day_order", "block"]]
+        con.register("new_slots", frame)
+        con.execute("INSERT INTO plan_slots SELECT * FROM new_slots")
+        con.unregister("new_slots")
+    return True
+
+
+def plan_slots(wh: Warehouse, plan_id: str | None = None) -> pd.DataFrame:
+    """Slots of one plan (the newest when no id is given), joined with their conditions."""
+    if plan_id is None:
+        row = wh.con.execute("SELECT plan_id FROM plans ORDER BY created_at DESC LIMIT 1").fetchone()
+        if row is None:
+            return pd.DataFrame()
+        plan_id = row[0]
+    return wh.query_df(
+        "SELECT s.*, c.code, c.foot_radius_m, c.extension_gain, c.extension_stiffness_n_per_m, c.controller,"
+        " c.ad_gain, c.ad_coefficient_kg_per_s FROM plan_slots s JOIN conditions c USING (condition_id)"
+        " WHERE s.plan_id = ? ORDER BY s.day, s.slot",
+        [plan_id],
+    )
