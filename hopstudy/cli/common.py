@@ -67,6 +67,8 @@ def main(argv: list[str] | None = None) -> None:
     try:
         app(args=args, prog_name="hopstudy", standalone_mode=True)
     except HopstudyError as exc:
+        if debug_enabled():
+            raise
         err.print(f"error: {exc}", markup=False)
         sys.exit(1)
     except Exception as exc:  # one line unless --debug: the CLI's error contract

@@ -1,0 +1,3 @@
+from hopstudy.cli import main
+
+main()

@@ -1,0 +1,38 @@
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared"
+PROTOCOL_PATH = ROOT / "protocols" / "roberts-koditschek-2021.toml"
+
+
+def shared_path(*parts: str) -> Path:
+    """A file under ../shared (fixtures, spec); CI lays shared/ beside the clone."""
+    return SHARED.joinpath(*parts)
+
+
+@pytest.fixture
+def protocol():
+    from hopstudy.protocol import load_protocol
+
+    return load_protocol(PROTOCOL_PATH)
+
+
+@pytest.fixture
+def warehouse_path(tmp_path: Path) -> Path:
+    return tmp_path / "wh" / "test.duckdb"
+
+
+def run_cli(*args: str, cwd: Path | None = None, env: dict | None = None, timeout: float = 300):
+    """Run the real `hopstudy` command in a subprocess."""
+    full_env = {**os.environ, **(env or {})}
+    return subprocess.run(
+        [sys.executable, "-m", "hopstudy", *args], cwd=cwd, env=full_env, capture_output=True, text=True,
+        timeout=timeout,
+    )
