@@ -87,3 +87,44 @@ def sql(
             table.add_row(*["" if v is None or (isinstance(v, float) and v != v) else str(v) for v in row])
         out.print(table)
         out.print(f"({len(df)} rows)")
+
+
+@app.command("export")
+def export_cmd(
+    directory: Annotated[Path, typer.Argument(help="Folder to write the Parquet files into.")],
+    warehouse: WarehouseOpt = None,
+) -> None:
+    """Write every warehouse table to Parquet (one file per table) plus a manifest with the schema version.
+
+    Example: hopstudy export exports/2021-03
+    """
+    from hopstudy.store import Warehouse
+    from hopstudy.store.transfer import export_warehouse
+
+    def run():
+        with Warehouse.open(warehouse, read_only=True) as wh:
+            return export_warehouse(wh, directory)
+
+    rep = stage(run)
+    out.print(f"exported {len(rep.tables)} tables ({sum(rep.tables.values())} rows, schema {rep.schema_version})"
+              f" to {rep.directory}")
+
+
+@app.command("import")
+def import_cmd(
+    directory: Annotated[Path, typer.Argument(help="A folder written by `hopstudy export`.")],
+    warehouse: WarehouseOpt = None,
+) -> None:
+    """Rebuild a warehouse from a Parquet export (into a new, empty warehouse file).
+
+    Example: hopstudy import exports/2021-03 --warehouse warehouse/copy.duckdb
+    """
+    from hopstudy.store import Warehouse
+    from hopstudy.store.transfer import import_warehouse
+
+    def run():
+        with Warehouse.open(warehouse) as wh:
+            return import_warehouse(wh, directory)
+
+    rep = stage(run)
+    out.print(f"imported {len(rep.tables)} tables ({sum(rep.tables.values())} rows) from {rep.directory}")
