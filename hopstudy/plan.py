@@ -61,20 +61,36 @@ class _Phase:
     gain: float
     conditions: list[Condition]
     ce: Condition | None
+    needs: dict[str, int]
     ce_count: int
     start: int = 0
     size: int = 0
 
+    @property
+    def ad_total(self) -> int:
+        return sum(self.needs[c.condition_id] for c in self.conditions if c.controller == "AD")
 
-def _split_days(days: int, n_feet: int) -> list[list[int]]:
-    """Candidate day splits across feet, most even first, earlier feet taking any extra day."""
+    @property
+    def ce_need(self) -> int:
+        return self.needs[self.ce.condition_id] if self.ce else 0
+
+
+def _split_days(days: int, weights: list[int]) -> list[list[int]]:
+    """Candidate day splits across feet, closest to each foot's share of the work first."""
+    n_feet = len(weights)
     if n_feet == 1:
         return [[days]]
+    total = sum(weights) or 1
+    ideal = [days * w / total for w in weights]
     if n_feet == 2:
         options = [[d, days - d] for d in range(1, days)]
-        return sorted(options, key=lambda s: (abs(s[0] - s[1]), -s[0]))
-    base, extra = divmod(days, n_feet)
-    return [[base + (1 if i < extra else 0) for i in range(n_feet)]]
+        return sorted(options, key=lambda s: (abs(s[0] - ideal[0]), -s[0]))
+    base = [max(1, int(x)) for x in ideal]
+    i = 0
+    while sum(base) < days:
+        base[i % n_feet] += 1
+        i += 1
+    return [base]
 
 
 def _overlap_days(phase: _Phase, per_day: int) -> list[int]:
@@ -85,31 +101,34 @@ def _overlap_days(phase: _Phase, per_day: int) -> list[int]:
     return list(range(first, last + 1))
 
 
-def _layout_phases(phases: list[_Phase], min_per: int) -> None:
+def _layout_phases(phases: list[_Phase]) -> None:
     start = 0
     for ph in phases:
-        ph.size = (len(ph.conditions) - (1 if ph.ce else 0)) * min_per + ph.ce_count
+        ph.size = ph.ad_total + ph.ce_count
         ph.start = start
         start += ph.size
 
 
 def _plan_foot(
-    protocol: Protocol, foot_conditions: list[Condition], n_days: int, per_day: int, min_per: int
+    protocol: Protocol, foot_conditions: list[Condition], n_days: int, per_day: int, needs: dict[str, int]
 ) -> list[_Phase]:
     """Choose how many CE controls each extension gain gets so every day-gain pair holds a CE."""
     phases = []
     for gain in protocol.gain_sequence():
         conds = [c for c in foot_conditions if c.extension_gain == gain]
         ce = next((c for c in conds if c.controller == "CE"), None)
-        phases.append(_Phase(gain, conds, ce, min_per if ce else 0))
-    need = sum(len(ph.conditions) * min_per for ph in phases)
+        ph = _Phase(gain, conds, ce, needs, 0)
+        ph.ce_count = ph.ce_need
+        if ph.ad_total or ph.ce_count:
+            phases.append(ph)
+    need = sum(ph.ad_total + ph.ce_count for ph in phases)
     capacity = n_days * per_day
     extra = capacity - need
     if extra < 0:
         raise PlanInfeasible(
             "at least N experiments per condition",
-            f"a foot size with {len(foot_conditions)} conditions x {min_per} needs {need} slots,"
-            f" its {n_days} day(s) x {per_day} give {capacity}",
+            f"foot {foot_conditions[0].foot_radius_m:g} m needs {need} experiments, its {n_days} day(s) x"
+            f" {per_day} give {capacity}",
         )
     with_ce = [ph for ph in phases if ph.ce]
     if extra and not with_ce:
@@ -117,20 +136,17 @@ def _plan_foot(
     for i in range(extra):
         with_ce[i % len(with_ce)].ce_count += 1
     sched = protocol.schedule
+    ce_rule = sched.ce_at_every_extension_gain_used or sched.ce_every_day
     for _ in range(capacity + 1):
-        _layout_phases(phases, min_per)
-        short = []
-        for ph in phases:
-            days_used = len(_overlap_days(ph, per_day))
-            if ph.ce and sched.ce_at_every_extension_gain_used and ph.ce_count < days_used:
-                short.append(ph)
+        _layout_phases(phases)
+        short = [ph for ph in phases if ce_rule and ph.ce_count < len(_overlap_days(ph, per_day))]
         if not short:
             break
         donors = sorted(
-            (ph for ph in with_ce if ph.ce_count - max(min_per, len(_overlap_days(ph, per_day))) > 0),
+            (ph for ph in with_ce if ph.ce_count - max(ph.ce_need, len(_overlap_days(ph, per_day))) > 0),
             key=lambda ph: -(ph.ce_count - len(_overlap_days(ph, per_day))),
         )
-        if not donors:
+        if not donors or short[0].ce is None:
             ph = short[0]
             raise PlanInfeasible(
                 "a CE run at every extension gain used that day",
@@ -139,19 +155,17 @@ def _plan_foot(
             )
         donors[0].ce_count -= 1
         short[0].ce_count += 1
-    if sched.ce_every_day and not with_ce:
-        raise PlanInfeasible("at least one CE control per day", "the protocol has no CE condition")
     return phases
 
 
-def _phase_experiments(ph: _Phase, min_per: int, rng: np.random.Generator) -> list[Condition]:
-    """Replicate sets (each condition once, shuffled), then the extra CE controls."""
-    ad = [c for c in ph.conditions if c.controller == "AD"]
+def _phase_experiments(ph: _Phase, rng: np.random.Generator) -> list[Condition]:
+    """Replicate sets (each condition still needed once, shuffled), then the extra CE controls."""
+    members = [c for c in ph.conditions if c.controller == "AD"] + ([ph.ce] if ph.ce else [])
     seq: list[Condition] = []
-    for _ in range(min_per):
-        rep = ad + ([ph.ce] if ph.ce else [])
+    for r in range(max((ph.needs[c.condition_id] for c in members), default=0)):
+        rep = [c for c in members if ph.needs[c.condition_id] > r]
         seq.extend(rep[i] for i in rng.permutation(len(rep)))
-    seq.extend([ph.ce] * (ph.ce_count - (min_per if ph.ce else 0)))
+    seq.extend([ph.ce] * (ph.ce_count - ph.ce_need))
     return seq
 
 
@@ -194,10 +208,7 @@ def make_plan(
     per_condition: int | None = None,
 ) -> Plan:
     """Build a schedule obeying every rule of the protocol, or raise PlanInfeasible."""
-    if days < 1 or per_day < 1:
-        raise HopstudyError("plan: --days and --per-day must be at least 1")
-    if order not in ("random", "block", "auto"):
-        raise HopstudyError(f"plan: --order must be random, block or auto, not {order!r}")
+    _check_args(days, per_day, order)
     conditions = protocol.conditions()
     min_per = max(protocol.schedule.min_experiments_per_condition, per_condition or 0)
     total_need = len(conditions) * min_per
@@ -207,18 +218,67 @@ def make_plan(
             f"{len(conditions)} conditions x {min_per} = {total_need} experiments, but {days} days x"
             f" {per_day} per day = {days * per_day} slots",
         )
-    feet = protocol.foot_sequence()
+    needs = {c.condition_id: min_per for c in conditions}
+    key = json.dumps([protocol.sha256, days, per_day, order, seed, min_per])
+    slots = _schedule(protocol, needs, days, per_day, order, seed, first_day=1, width=max(2, len(str(days))))
+    return _finish(protocol, slots, key, days, per_day, order, seed, min_per)
+
+
+def replan(
+    protocol: Protocol, base: Plan | pd.DataFrame, done: dict[str, int], from_day: int, days: int, per_day: int,
+    order: Order = "auto", seed: int = 0, per_condition: int | None = None,
+) -> Plan:
+    """Plan `days` more days from `from_day` on, keeping every slot of the base plan before that day.
+
+    `done` counts, per condition_id, the experiments that actually ran (a skipped slot does not
+    count; a repeated or unplanned run does). The new days cover what is still short of the minimum.
+    """
+    _check_args(days, per_day, order)
+    base_slots = base.slots if isinstance(base, Plan) else base
+    kept = base_slots[base_slots["day"] < from_day].copy()
+    min_per = max(protocol.schedule.min_experiments_per_condition, per_condition or 0)
+    conditions = protocol.conditions()
+    needs = {c.condition_id: max(0, min_per - int(done.get(c.condition_id, 0))) for c in conditions}
+    if days * per_day < sum(needs.values()):
+        raise PlanInfeasible(
+            f"at least {min_per} experiments per condition",
+            f"{sum(needs.values())} experiments are still needed, but {days} days x {per_day} per day ="
+            f" {days * per_day} slots",
+        )
+    width = max(2, len(str(from_day + days - 1)), *(len(e.split("-")[0]) - 1 for e in kept["experiment_id"]))
+    base_id = str(base_slots["plan_id"].iloc[0]) if len(base_slots) else ""
+    key = json.dumps([protocol.sha256, base_id, from_day, sorted(done.items()), days, per_day, order, seed, min_per])
+    new = _schedule(protocol, needs, days, per_day, order, seed, first_day=from_day, width=width)
+    slots = pd.concat([kept.drop(columns=["plan_id"]), new], ignore_index=True) if len(kept) else new
+    return _finish(protocol, slots, key, from_day - 1 + days, per_day, order, seed, min_per)
+
+
+def _check_args(days: int, per_day: int, order: str) -> None:
+    if days < 1 or per_day < 1:
+        raise HopstudyError("plan: --days and --per-day must be at least 1")
+    if order not in ("random", "block", "auto"):
+        raise HopstudyError(f"plan: --order must be random, block or auto, not {order!r}")
+
+
+def _schedule(
+    protocol: Protocol, needs: dict[str, int], days: int, per_day: int, order: str, seed: int,
+    first_day: int, width: int,
+) -> pd.DataFrame:
+    conditions = protocol.conditions()
+    feet = [f for f in protocol.foot_sequence()
+            if sum(needs[c.condition_id] for c in conditions if c.foot_radius_m == f)]
     if days < len(feet):
         raise PlanInfeasible(
             "large-foot days before small-foot days",
             f"one foot size per day needs at least {len(feet)} days, got {days}",
         )
+    weights = [sum(needs[c.condition_id] for c in conditions if c.foot_radius_m == f) for f in feet]
     rng = np.random.default_rng(seed)
     last_error: PlanInfeasible | None = None
-    for split in _split_days(days, len(feet)):
+    for split in _split_days(days, weights):
         try:
             foot_phases = [
-                _plan_foot(protocol, [c for c in conditions if c.foot_radius_m == foot], n, per_day, min_per)
+                _plan_foot(protocol, [c for c in conditions if c.foot_radius_m == foot], n, per_day, needs)
                 for foot, n in zip(feet, split)
             ]
             break
@@ -229,12 +289,12 @@ def make_plan(
         raise last_error
 
     rows = []
-    width = max(2, len(str(days)), len(str(per_day)))
-    day_offset = 0
+    width = max(width, len(str(per_day)))
+    day_offset = first_day - 1
     for phases, n_days in zip(foot_phases, split):
         day_groups: dict[int, list[list[Condition]]] = {d: [] for d in range(n_days)}
         for ph in phases:
-            seq = _phase_experiments(ph, min_per, rng)
+            seq = _phase_experiments(ph, rng)
             _ensure_ce_per_day(seq, ph, per_day)
             chunk: dict[int, list[Condition]] = {}
             for i, c in enumerate(seq):
@@ -257,19 +317,24 @@ def make_plan(
                         "extension_stiffness_n_per_m": cond.extension_stiffness_n_per_m,
                         "controller": cond.controller, "ad_gain": cond.ad_gain,
                         "ad_coefficient_kg_per_s": cond.ad_coefficient_kg_per_s,
-                        "day_order": mode, "block": block,
+                        "day_order": mode, "block": block, "seed": seed,
                     })
         day_offset += n_days
+    return pd.DataFrame(rows)
 
-    key = json.dumps([protocol.sha256, days, per_day, order, seed, min_per])
+
+_SLOT_COLUMNS = ["plan_id", "experiment_id", "day", "slot", "condition_id", "code", "foot_radius_m",
+                 "extension_gain", "extension_stiffness_n_per_m", "controller", "ad_gain",
+                 "ad_coefficient_kg_per_s", "seed", "day_order", "block"]
+
+
+def _finish(protocol: Protocol, slots: pd.DataFrame, key: str, days: int, per_day: int, order: str, seed: int,
+            min_per: int) -> Plan:
     plan_id = "P" + hashlib.sha256(key.encode()).hexdigest()[:10]
-    slots = pd.DataFrame(rows)
-    slots.insert(0, "plan_id", plan_id)
-    slots["seed"] = seed
+    slots = slots.copy()
+    slots["plan_id"] = plan_id
     slots["block"] = slots["block"].astype("Int64")
-    slots = slots[["plan_id", "experiment_id", "day", "slot", "condition_id", "code", "foot_radius_m",
-                   "extension_gain", "extension_stiffness_n_per_m", "controller", "ad_gain",
-                   "ad_coefficient_kg_per_s", "seed", "day_order", "block"]]
+    slots = slots[_SLOT_COLUMNS].sort_values(["day", "slot"], ignore_index=True)
     return Plan(plan_id, protocol.protocol_id, days, per_day, order, seed, min_per, slots)
 
 
@@ -296,8 +361,6 @@ def check_plan(protocol: Protocol, plan: Plan) -> list[str]:
             for gain, gg in g.groupby("extension_gain"):
                 if (gg["controller"] == "AD").any() and not (gg["controller"] == "CE").any():
                     problems.append(f"day {day} runs AD at gain {gain:g} without a CE at that gain")
-    if len(s) != plan.days * plan.per_day:
-        problems.append("slot count differs from days x per_day")
     return problems
 
 
@@ -324,15 +387,30 @@ class PlanResult:
 def plan_study(
     protocol_path, days: int, per_day: int, order: str = "auto", seed: int = 0,
     per_condition: int | None = None, out_dir="reports/run-sheets", warehouse=None,
+    replan_from: str | None = None, from_day: int | None = None,
 ) -> PlanResult:
-    """The `plan` stage: load the protocol, make the plan, store it, write the run sheet."""
+    """The `plan` stage: load the protocol, make (or re-make) the plan, store it, write the run sheet.
+
+    With `replan_from`, days before `from_day` of that plan stay exactly as they are, and what ran
+    (the ingested experiments, or the planned slots where nothing is ingested yet) sets what the
+    new days still have to cover.
+    """
     from hopstudy.protocol import load_protocol
     from hopstudy.runsheet import write_run_sheet
-    from hopstudy.store import Warehouse
+    from hopstudy.store import Warehouse, plan_sql
 
     protocol = load_protocol(protocol_path)
-    plan = make_plan(protocol, days, per_day, order, seed, per_condition)
     with Warehouse.open(warehouse) as wh:
+        if replan_from is None:
+            plan = make_plan(protocol, days, per_day, order, seed, per_condition)
+        else:
+            if from_day is None or from_day < 2:
+                raise HopstudyError("plan: --replan needs --from-day D (D >= 2), the first day to plan anew")
+            base = plan_sql.plan_slots(wh, replan_from)
+            if base.empty:
+                raise HopstudyError(f"plan: no stored plan {replan_from!r} in {wh.path}")
+            done = plan_sql.ran_counts(wh, replan_from, from_day)
+            plan = replan(protocol, base, done, from_day, days, per_day, order, seed, per_condition)
         stored = store_plan(wh, protocol, plan, str(protocol_path))
         wh_path = wh.path
     html_path, csv_path = write_run_sheet(plan, protocol, out_dir)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from html import escape
 
+import pandas as pd
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -98,3 +99,44 @@ def test_run_sheet_lists_the_twelve_steps_and_a_row_per_slot(protocol):
     assert header[:11] == ["experiment_id", "date", "charged_mah", "charger_log", "pot_log", "starts", "jumps",
                            "duration_min", "rail_ok", "oiled", "notes"]
     assert "step12" in header and "code" in header
+
+
+def test_replan_keeps_what_ran_and_covers_what_is_short(protocol):
+    from hopstudy.plan import replan
+
+    base = make_plan(protocol, 25, 12, "auto", 11)
+    ran = base.slots[base.slots["day"] < 9]
+    skipped = ran.iloc[[3, 17]]
+    done = ran.drop(skipped.index).groupby("condition_id").size().to_dict()
+    new = replan(protocol, base, done, from_day=9, days=18, per_day=12, order="random", seed=12)
+    kept = new.slots[new.slots["day"] < 9]
+    cols = ["experiment_id", "day", "slot", "condition_id"]
+    assert kept[cols].reset_index(drop=True).equals(ran[cols].reset_index(drop=True))
+    later = new.slots[new.slots["day"] >= 9]
+    assert later["day"].min() == 9 and later["day"].max() == 26 and len(later) == 18 * 12
+    total = pd.Series(done).add(later.groupby("condition_id").size(), fill_value=0)
+    assert total.min() >= 10 and len(total) == 24
+    for cid in skipped["condition_id"]:
+        assert total[cid] >= 10
+    assert check_plan(protocol, new) == []
+    assert new.plan_id != base.plan_id
+    again = replan(protocol, base, done, from_day=9, days=18, per_day=12, order="random", seed=12)
+    assert run_sheet_csv(again) == run_sheet_csv(new)
+
+
+def test_replan_through_the_cli_uses_the_stored_plan(tmp_path):
+    from tests.conftest import PROTOCOL_PATH, run_cli
+
+    wh = str(tmp_path / "w.duckdb")
+    res = run_cli("plan", str(PROTOCOL_PATH), "--days", "25", "--per-day", "12", "--seed", "1",
+                  "--out", str(tmp_path), "--warehouse", wh)
+    plan_id = res.stdout.split()[1].rstrip(":")
+    res = run_cli("plan", str(PROTOCOL_PATH), "--replan", plan_id, "--from-day", "5", "--days", "22",
+                  "--per-day", "12", "--seed", "2", "--out", str(tmp_path), "--warehouse", wh)
+    assert res.returncode == 0, res.stderr
+    res = run_cli("sql", "SELECT count(DISTINCT plan_id) AS plans, count(*) AS slots FROM plan_slots",
+                  "--format", "csv", "--warehouse", wh)
+    assert res.stdout.splitlines()[1] == f"2,{300 + 4 * 12 + 22 * 12}"
+    res = run_cli("plan", str(PROTOCOL_PATH), "--replan", "Pnope", "--from-day", "5", "--days", "22",
+                  "--per-day", "12", "--warehouse", wh)
+    assert res.returncode == 1 and "no stored plan" in res.stderr

@@ -46,15 +46,23 @@ def plan(
         int | None, typer.Option("--per-condition", help="Target experiments per condition (>= the protocol's).")
     ] = None,
     out_dir: Annotated[Path, typer.Option("--out", help="Folder for the run sheet.")] = Path("reports/run-sheets"),
+    replan_from: Annotated[
+        str | None, typer.Option("--replan", help="Re-plan this stored plan from --from-day on, keeping earlier days.")
+    ] = None,
+    from_day: Annotated[int | None, typer.Option("--from-day", help="First day to plan anew (with --replan).")] = None,
     warehouse: WarehouseOpt = None,
 ) -> None:
     """Plan a study and write its run sheet (HTML and CSV); prints the run sheet's path.
 
     Example: hopstudy plan protocols/roberts-koditschek-2021.toml --days 25 --per-day 12 --order auto --seed 7
+
+    After deviations: hopstudy plan PROTOCOL --replan P1234567890 --from-day 9 --days 18 --per-day 12 --seed 8
+    (days 1-8 stay as they ran; --days counts the new days).
     """
     from hopstudy.plan import plan_study
 
-    result = stage(lambda: plan_study(protocol, days, per_day, order, seed, per_condition, out_dir, warehouse))
+    result = stage(lambda: plan_study(protocol, days, per_day, order, seed, per_condition, out_dir, warehouse,
+                                      replan_from, from_day))
     out.print(f"plan {result.plan.plan_id}: {len(result.plan.slots)} experiments over {days} days"
               f" ({'stored' if result.stored else 'already stored'} in {result.warehouse_path})")
     out.print(f"run sheet: {result.html_path}")

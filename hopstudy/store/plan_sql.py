@@ -71,3 +71,28 @@ def plan_slots(wh: Warehouse, plan_id: str | None = None) -> pd.DataFrame:
         " WHERE s.plan_id = ? ORDER BY s.day, s.slot",
         [plan_id],
     )
+
+
+def _relation_exists(wh: Warehouse, name: str) -> bool:
+    return bool(wh.con.execute(
+        "SELECT count(*) FROM information_schema.tables WHERE table_name = ?", [name]).fetchone()[0])
+
+
+def ran_counts(wh: Warehouse, plan_id: str, before_day: int) -> dict[str, int]:
+    """Experiments per condition that ran on the plan's days before `before_day`.
+
+    Uses the ingested experiments where there are any; otherwise assumes the planned slots ran.
+    """
+    if _relation_exists(wh, "experiments"):
+        rows = wh.con.execute(
+            "SELECT e.condition_id, count(*) FROM experiments e JOIN plan_slots s"
+            " ON s.plan_id = ? AND s.experiment_id = e.experiment_id WHERE s.day < ? GROUP BY 1",
+            [plan_id, before_day],
+        ).fetchall()
+        if rows:
+            return {cid: int(n) for cid, n in rows}
+    rows = wh.con.execute(
+        "SELECT condition_id, count(*) FROM plan_slots WHERE plan_id = ? AND day < ? GROUP BY 1",
+        [plan_id, before_day],
+    ).fetchall()
+    return {cid: int(n) for cid, n in rows}
