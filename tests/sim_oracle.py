@@ -53,7 +53,7 @@ def sgn(v):
 
 
 def regular(r):
-    return L2 - L1 < r < L1 + L2
+    return 0.1 < r < 0.3
 
 
 def simulate(R, k_e, d_ad=0.0, kgs=1.0, bgs=1.0, v0=-1.0, dt=1e-6, t_max=0.9, published=False):
@@ -70,7 +70,7 @@ def simulate(R, k_e, d_ad=0.0, kgs=1.0, bgs=1.0, v0=-1.0, dt=1e-6, t_max=0.9, pu
     # samples[i] = (state, k, d, ground spring work, ground dissipation of the step that produced it)
     samples = [(state, 0.0, 0.0, 0.0, 0.0)]
     paper_energy = []  # (heat W, mech W, r) per stance step, paper mode
-    n_tick = max(1, int(round(0.001 / dt)))
+    n_tick = max(1, int(0.001 / dt + 0.5))
     lift_step = None
     failed = None
     for n in range(int(t_max / dt)):
@@ -118,8 +118,8 @@ def simulate(R, k_e, d_ad=0.0, kgs=1.0, bgs=1.0, v0=-1.0, dt=1e-6, t_max=0.9, pu
             gnd = (0.0, 0.0, 0.0, M_F, False)
 
     nan = float("nan")
-    result = dict(status="ok", joules=nan, heat_j=nan, mechanical_j=nan, ground_spring_j=nan,
-                  ground_dissipation_j=nan, apex_m=nan, max_depth_m=nan, stance_s=nan, n_samples=0)
+    result = {"status": "ok", "joules": nan, "heat_j": nan, "mechanical_j": nan, "ground_spring_j": nan,
+                  "ground_dissipation_j": nan, "apex_m": nan, "max_depth_m": nan, "stance_s": nan, "n_samples": 0}
     if failed is None and lift_step is None:
         failed = "no_liftoff"
         if published:

@@ -37,6 +37,8 @@ R_MOTOR_OHM = 0.186
 K_T_NM_PER_A = 0.09549296586
 STALL_TORQUE_NM = 3.5
 FORCE_CAP_N = 2.0 * STALL_TORQUE_NM / L1_M
+R_LEG_MIN_M = 0.1  # l2 - l1
+R_LEG_MAX_M = 0.3  # l1 + l2 (written out: 0.1 + 0.2 rounds above 0.3)
 
 # Controller.
 K_COMPRESSION_N_PER_M = 250.0
@@ -73,7 +75,7 @@ N_REC = len(REC_FIELDS)
 def ground_terms(z, radius_m):
     """Added-mass ground at intrusion depth z >= 0: (A, S_flat, S_cone, F_k, m_a, dm_a/dz, d_g)."""
     z_crit = radius_m * TAN_THETA / MU
-    zc = z if z < z_crit else z_crit
+    zc = min(z_crit, z)
     r2 = radius_m * radius_m
     q = MU * zc / TAN_THETA
     area = math.pi * (r2 + q * q - 2.0 * radius_m * q)
@@ -106,7 +108,7 @@ def leg_jacobian(r):
 @njit(cache=True)
 def leg_ok(r):
     """True where the kinematics are regular (l2 - l1 < r < l1 + l2)."""
-    return r > L2_M - L1_M and r < L1_M + L2_M
+    return r > R_LEG_MIN_M and r < R_LEG_MAX_M
 
 
 @njit(cache=True)
@@ -161,7 +163,7 @@ def jump(p, published, rec, stride, out):
             and dt > 0.0 and dt <= TICK_S and t_max > 0.0 and math.isfinite(v0)):
         out[0] = INVALID_POINT
         return 0
-    n_tick = max(1, int(round(TICK_S / dt)))
+    n_tick = max(1, int(TICK_S / dt + 0.5))
     max_steps = int(t_max / dt)
     nrec = 0
 
@@ -261,8 +263,7 @@ def jump(p, published, rec, stride, out):
             g_spring += step_gs
             g_diss += step_gd
             n_samples += 1
-            if xf < depth:
-                depth = xf
+            depth = min(depth, xf)
         a_b = -f_bf / M_BODY_KG - G
         a_f = f_bf / m_fn - f_g / m_fn - G
         xb = xb + vb * dt
@@ -281,8 +282,7 @@ def jump(p, published, rec, stride, out):
                 g_spring += a_gs
                 g_diss += a_gd
                 n_samples += 1
-                if a_xf < depth:
-                    depth = a_xf
+                depth = min(depth, a_xf)
             a_heat, a_mech, a_gs, a_gd, a_xf, a_bad, a_full = b_heat, b_mech, b_gs, b_gd, b_xf, b_bad, b_full
             rn = LEG_LENGTH_M + xb - xf
             b_bad = not leg_ok(rn)
@@ -308,8 +308,7 @@ def jump(p, published, rec, stride, out):
             active = True
         else:
             active = xf < x_min and vf < 0.0
-        if xf < x_min:
-            x_min = xf
+        x_min = min(x_min, xf)
         if active and xf != 0.0:
             z = abs(xf)
             terms = ground_terms(z, radius)
@@ -348,8 +347,7 @@ def jump(p, published, rec, stride, out):
     else:
         n_lo = n
         k_energy = k_f
-        if xf < depth:
-            depth = xf
+        depth = min(depth, xf)
     t_lo = n_lo * dt
     stance_s = t_lo
 
@@ -409,8 +407,7 @@ def jump(p, published, rec, stride, out):
                 b_mech *= dt
             b_full = True
         else:
-            if xb > apex:
-                apex = xb
+            apex = max(apex, xb)
             if down:
                 landed = True
                 break

@@ -9,8 +9,9 @@ that looks valid.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -51,7 +52,7 @@ class SimPoint:
     t_max_s: float = kernel.DEFAULT_T_MAX_S
 
     @classmethod
-    def from_mapping(cls, values: Mapping[str, Any]) -> "SimPoint":
+    def from_mapping(cls, values: Mapping[str, Any]) -> SimPoint:
         """Build from a dict or pandas row with grid column names (missing optional ones default)."""
         kwargs = {}
         for name in kernel.IN_FIELDS:
@@ -128,7 +129,7 @@ def trajectory(point: SimPoint | Mapping[str, Any], mode: str = "paper", every_s
     if not isinstance(point, SimPoint):
         point = SimPoint.from_mapping(point)
     published = is_published(mode)
-    stride = max(1, int(round(every_s / point.dt_s)))
+    stride = max(1, int(every_s / point.dt_s + 0.5))
     capacity = int(2.0 * point.t_max_s / point.dt_s) // stride + 2
     rec = np.zeros((capacity, kernel.N_REC))
     out = np.empty(kernel.N_OUT)

@@ -1,0 +1,335 @@
+"""Sweeps of the jump simulator: grids, the sweep CSV contract, Dask, protocol predictions, calibration.
+
+Grid CSV (system.md): one point per row, columns foot_radius_m, extension_stiffness_n_per_m,
+ad_coefficient_kg_per_s (0 or empty: CE) and optional kg_scale, bg_scale, v0_m_per_s, dt_s
+(defaults 1, 1, -1.0, 1e-6). Results repeat the grid's columns in the grid's order and add
+RESULT_COLUMNS.
+"""
+
+from __future__ import annotations
+
+import math
+import uuid
+from collections.abc import Iterable
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numba
+import numpy as np
+import pandas as pd
+
+from hopstudy.errors import HopstudyError
+from hopstudy.sim import kernel
+from hopstudy.sim.model import STATUS_NAMES, is_published
+
+REQUIRED_COLUMNS = ("foot_radius_m", "extension_stiffness_n_per_m", "ad_coefficient_kg_per_s")
+OPTIONAL_DEFAULTS = {"kg_scale": 1.0, "bg_scale": 1.0, "v0_m_per_s": kernel.DEFAULT_V0_M_PER_S,
+                     "dt_s": kernel.DEFAULT_DT_S}
+RESULT_COLUMNS = ("joules", "heat_j", "mechanical_j", "ground_j", "apex_m", "max_depth_m", "stance_s", "status")
+DETAIL_COLUMNS = ("ground_spring_j", "ground_dissipation_j", "n_samples")
+# Valid ranges of grid values: (low, high, low inclusive).
+_RANGES = {
+    "foot_radius_m": (0.0, 0.5, False),
+    "extension_stiffness_n_per_m": (0.0, 1e5, False),
+    "ad_coefficient_kg_per_s": (0.0, 1e5, True),
+    "kg_scale": (0.0, 1e3, True),
+    "bg_scale": (0.0, 1e3, True),
+    "v0_m_per_s": (-20.0, 0.0, False),
+    "dt_s": (0.0, kernel.TICK_S, False),
+}
+FIGURE2_AD_KG_PER_S = tuple(float(v) for v in np.arange(0.0, 961.0, 40.0))
+FIGURE2_FEET_M = (0.038, 0.051)
+FIGURE2_STIFFNESS_N_PER_M = (835.36, 1091.36)
+FIGURE2_GROUND_SCALES = ((1.0, 1.0), (0.5, 0.5), (2.0, 2.0), (0.5, 2.0), (2.0, 0.5))
+
+
+def _is_blank(value: Any) -> bool:
+    return value is None or (isinstance(value, str) and value.strip() == "") or (
+        isinstance(value, float) and math.isnan(value))
+
+
+def _to_float(value: Any, where: str, column: str) -> float:
+    try:
+        number = float(value.strip() if isinstance(value, str) else value)
+    except (TypeError, ValueError):
+        raise HopstudyError(f"{where}: column {column}: {value!r} is not a number") from None
+    if not math.isfinite(number):
+        raise HopstudyError(f"{where}: column {column}: {value!r} is not a finite number")
+    return number
+
+
+def validate_grid(grid: pd.DataFrame, source: str = "grid", first_line: int = 2) -> pd.DataFrame:
+    """Check a grid and return its simulator inputs as floats (IN_FIELDS, defaults filled).
+
+    Errors name `source`, the line (row i is line `first_line + i`, i.e. the CSV line) and the column.
+    """
+    missing = [c for c in REQUIRED_COLUMNS[:2] if c not in grid.columns]
+    if missing:
+        raise HopstudyError(f"{source}:1: missing column(s) {', '.join(missing)} "
+                            f"(need {', '.join(REQUIRED_COLUMNS)})")
+    if len(grid) == 0:
+        raise HopstudyError(f"{source}: the grid has no points")
+    rows = []
+    for i, record in enumerate(grid.to_dict("records")):
+        where = f"{source}:{first_line + i}"
+        values = {}
+        for column in kernel.IN_FIELDS:
+            raw = record.get(column)
+            if column == "t_max_s":
+                values[column] = kernel.DEFAULT_T_MAX_S
+                continue
+            if _is_blank(raw):
+                if column in REQUIRED_COLUMNS[:2]:
+                    raise HopstudyError(f"{where}: column {column}: empty (a number is required)")
+                values[column] = 0.0 if column == "ad_coefficient_kg_per_s" else OPTIONAL_DEFAULTS[column]
+                continue
+            number = _to_float(raw, where, column)
+            low, high, inclusive = _RANGES[column]
+            if not ((low <= number if inclusive else low < number) and number <= high):
+                bound = "[" if inclusive else "("
+                raise HopstudyError(f"{where}: column {column}: {number} is outside {bound}{low}, {high}]")
+            values[column] = number
+        rows.append(values)
+    return pd.DataFrame(rows, columns=list(kernel.IN_FIELDS))
+
+
+def read_grid(path: str | Path) -> pd.DataFrame:
+    """Read a sweep grid CSV as text cells (validated by run_sweep / validate_grid, which name the line)."""
+    path = Path(path)
+    try:
+        grid = pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True)
+    except FileNotFoundError:
+        raise HopstudyError(f"{path}: no such grid file") from None
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise HopstudyError(f"{path}: not a readable CSV grid: {str(exc).splitlines()[0]}") from None
+    grid.columns = [c.strip() for c in grid.columns]
+    validate_grid(grid, source=str(path))
+    grid.attrs["source"] = str(path)
+    return grid
+
+
+def figure2_grid() -> pd.DataFrame:
+    """The paper's Figure 2 style sweep: 25 AD coefficients (0 = CE, 40 kg/s steps to 960) x 2 feet
+    x 2 extension stiffnesses x 5 ground scalings (kg_scale, bg_scale) = 500 points."""
+    rows = [
+        {"foot_radius_m": foot, "extension_stiffness_n_per_m": k_e, "ad_coefficient_kg_per_s": ad,
+         "kg_scale": kgs, "bg_scale": bgs}
+        for kgs, bgs in FIGURE2_GROUND_SCALES
+        for k_e in FIGURE2_STIFFNESS_N_PER_M
+        for foot in FIGURE2_FEET_M
+        for ad in FIGURE2_AD_KG_PER_S
+    ]
+    return pd.DataFrame(rows)
+
+
+NAMED_GRIDS = {"figure2": figure2_grid}
+
+
+def simulate_chunk(params: np.ndarray, published: bool) -> np.ndarray:
+    """One Dask task: a block of sweep points on one worker thread."""
+    return kernel.jump_batch_serial(np.ascontiguousarray(params, dtype=np.float64), published)
+
+
+def _chunks(n: int, size: int) -> list[slice]:
+    return [slice(i, min(i + size, n)) for i in range(0, n, size)]
+
+
+def _progress(enabled: bool):
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    return Progress(TextColumn("simulating"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+                    console=Console(stderr=True), disable=not enabled, transient=True)
+
+
+def _run_local(params: np.ndarray, published: bool, progress: bool) -> np.ndarray:
+    n = len(params)
+    threads = numba.get_num_threads()
+    size = max(threads, math.ceil(n / 50 / threads) * threads)
+    out = np.empty((n, kernel.N_OUT))
+    with _progress(progress) as bar:
+        task = bar.add_task("sweep", total=n)
+        for part in _chunks(n, size):
+            out[part] = kernel.jump_batch(params[part], published)
+            bar.advance(task, part.stop - part.start)
+    return out
+
+
+def _run_dask(params: np.ndarray, published: bool, address: str, progress: bool) -> np.ndarray:
+    from dask.distributed import Client, as_completed
+
+    try:
+        client = Client(address, timeout="10s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise HopstudyError(f"dask scheduler {address}: cannot connect: {exc}") from None
+    try:
+        n = len(params)
+        threads = max(1, sum(client.nthreads().values()))
+        size = max(1, math.ceil(n / (4 * threads)))
+        parts = _chunks(n, size)
+        futures = [client.submit(simulate_chunk, params[part], published, pure=False) for part in parts]
+        index = {f.key: part for f, part in zip(futures, parts, strict=True)}
+        out = np.empty((n, kernel.N_OUT))
+        with _progress(progress) as bar:
+            task = bar.add_task("sweep", total=n)
+            for future, block in as_completed(futures, with_results=True):
+                part = index[future.key]
+                out[part] = block
+                bar.advance(task, part.stop - part.start)
+        return out
+    finally:
+        client.close()
+
+
+def run_sweep(grid: pd.DataFrame, mode: str = "paper", dask_address: str | None = None,
+              progress: bool = True, detail: bool = False) -> pd.DataFrame:
+    """Simulate every grid point; the grid's columns in order, then RESULT_COLUMNS
+    (plus DETAIL_COLUMNS when `detail`). Locally over all cores, or on the Dask scheduler at
+    `dask_address`. Failed points have NaN energies and a status saying why."""
+    published = is_published(mode)
+    inputs = validate_grid(grid, source=grid.attrs.get("source", "grid"))
+    params = np.ascontiguousarray(inputs.to_numpy(dtype=np.float64))
+    if dask_address:
+        out = _run_dask(params, published, dask_address, progress)
+    else:
+        out = _run_local(params, published, progress)
+    results = grid.copy()
+    results = results.drop(columns=[c for c in (*RESULT_COLUMNS, *DETAIL_COLUMNS) if c in results.columns])
+    columns = {name: out[:, i] for i, name in enumerate(kernel.OUT_FIELDS)}
+    results["joules"] = columns["joules"]
+    results["heat_j"] = columns["heat_j"]
+    results["mechanical_j"] = columns["mechanical_j"]
+    results["ground_j"] = columns["ground_spring_j"] + columns["ground_dissipation_j"]
+    results["apex_m"] = columns["apex_m"]
+    results["max_depth_m"] = columns["max_depth_m"]
+    results["stance_s"] = columns["stance_s"]
+    results["status"] = [STATUS_NAMES[int(s)] for s in columns["status"]]
+    if detail:
+        results["ground_spring_j"] = columns["ground_spring_j"]
+        results["ground_dissipation_j"] = columns["ground_dissipation_j"]
+        results["n_samples"] = columns["n_samples"].astype(np.int64)
+    results.attrs = {}
+    return results
+
+
+@dataclass(frozen=True)
+class SweepRun:
+    """What `sweep_file` did: the run id, the results (contract columns), where they went."""
+
+    run_id: str
+    results: pd.DataFrame
+    out_path: Path | None
+    n_points: int
+    n_ok: int
+    stored: bool
+
+
+def new_run_id(kind: str = "sweep") -> str:
+    return f"{kind}-{datetime.now(timezone.utc):%Y%m%dT%H%M%SZ}-{uuid.uuid4().hex[:8]}"
+
+
+def resolve_grid(grid: str | Path) -> tuple[pd.DataFrame, str]:
+    """A grid CSV path, or the name of a built-in grid ('figure2'); returns (grid, sweep name)."""
+    path = Path(grid)
+    if not path.exists() and str(grid) in NAMED_GRIDS:
+        return NAMED_GRIDS[str(grid)](), str(grid)
+    return read_grid(path), path.stem
+
+
+def sweep_file(grid: str | Path, out_path: str | Path | None = None, wh: Any = None, mode: str = "paper",
+               dask_address: str | None = None, progress: bool = True,
+               sweep_name: str | None = None) -> SweepRun:
+    """The `hopstudy sweep` stage: read a grid (file or built-in name), simulate it, write the results
+    CSV (if `out_path`) and store them in the warehouse's `predictions` table (if `wh`)."""
+    from hopstudy.store import sim_sql
+
+    table, default_name = resolve_grid(grid)
+    is_published(mode)
+    results = run_sweep(table, mode=mode, dask_address=dask_address, progress=progress, detail=True)
+    run_id = new_run_id("sweep")
+    if wh is not None:
+        sim_sql.save_predictions(wh, results, run_id=run_id, sweep_name=sweep_name or default_name, mode=mode)
+    contract = results.drop(columns=list(DETAIL_COLUMNS))
+    written = None
+    if out_path is not None:
+        written = Path(out_path)
+        written.parent.mkdir(parents=True, exist_ok=True)
+        contract.to_csv(written, index=False)
+    return SweepRun(run_id=run_id, results=contract, out_path=written, n_points=len(contract),
+                    n_ok=int((contract["status"] == "ok").sum()), stored=wh is not None)
+
+
+def protocol_grid(conditions: Iterable[Any]) -> pd.DataFrame:
+    """Grid of a protocol's conditions (objects with condition_id, foot_radius_m,
+    extension_stiffness_n_per_m, controller, ad_coefficient_kg_per_s); CE rows get an empty AD cell."""
+    rows = []
+    for c in conditions:
+        controller = str(c.controller).upper()
+        if controller not in ("CE", "AD"):
+            raise HopstudyError(f"condition {c.condition_id}: controller {c.controller!r} is not CE or AD")
+        ad = c.ad_coefficient_kg_per_s
+        if controller == "AD" and (ad is None or not ad > 0):
+            raise HopstudyError(f"condition {c.condition_id}: AD needs a positive ad_coefficient_kg_per_s")
+        rows.append({"condition_id": c.condition_id, "foot_radius_m": float(c.foot_radius_m),
+                     "extension_stiffness_n_per_m": float(c.extension_stiffness_n_per_m),
+                     "ad_coefficient_kg_per_s": float(ad) if controller == "AD" else math.nan})
+    if not rows:
+        raise HopstudyError("the protocol has no conditions to simulate")
+    return pd.DataFrame(rows)
+
+
+def predict_protocol(protocol: Any, wh: Any, mode: str = "paper", progress: bool = False,
+                     dask_address: str | None = None) -> pd.DataFrame:
+    """The `hopstudy predict` stage: every condition of `protocol` (an object with `conditions()`, or an
+    iterable of conditions) through the simulator, stored in `predictions` under one run id.
+    Returns condition_id, the grid columns, the results and run_id."""
+    from hopstudy.store import sim_sql
+
+    conditions = protocol.conditions() if hasattr(protocol, "conditions") else protocol
+    grid = protocol_grid(conditions)
+    results = run_sweep(grid, mode=mode, dask_address=dask_address, progress=progress, detail=True)
+    run_id = new_run_id("predict")
+    name = getattr(protocol, "protocol_id", None) or getattr(protocol, "name", None) or "protocol"
+    if wh is not None:
+        sim_sql.save_predictions(wh, results, run_id=run_id, sweep_name=f"protocol:{name}", mode=mode)
+    results["run_id"] = run_id
+    return results
+
+
+def _is_ce(ad: pd.Series) -> pd.Series:
+    return ad.isna() | (ad == 0)
+
+
+def calibration_offsets(pred: pd.DataFrame, measured_ce_means: dict[float, float]) -> dict[float, float]:
+    """Paper 2.3.1: per extension stiffness, the constant (J) that makes the simulated CE jump match the
+    measured CE mean: measured mean minus the mean over feet of the simulated CE joules at that
+    stiffness (default ground: kg_scale = bg_scale = 1 where those columns exist; ok points only)."""
+    ce = pred[_is_ce(pd.to_numeric(pred["ad_coefficient_kg_per_s"], errors="coerce"))]
+    for column in ("kg_scale", "bg_scale"):
+        if column in ce.columns:
+            ce = ce[pd.to_numeric(ce[column], errors="coerce").fillna(1.0) == 1.0]
+    if "status" in ce.columns:
+        ce = ce[ce["status"] == "ok"]
+    offsets = {}
+    for stiffness, measured in measured_ce_means.items():
+        same = ce[np.isclose(ce["extension_stiffness_n_per_m"].astype(float), float(stiffness), rtol=0, atol=1e-6)]
+        if same.empty:
+            raise HopstudyError(f"no simulated CE jump at extension stiffness {stiffness} N/m to calibrate against")
+        per_foot = same.groupby("foot_radius_m")["joules"].mean()
+        offsets[float(stiffness)] = float(measured) - float(per_foot.mean())
+    return offsets
+
+
+def apply_calibration(pred: pd.DataFrame, offsets: dict[float, float]) -> pd.DataFrame:
+    """Copy of `pred` with calibration_offset_j (by extension stiffness; NaN where none) and
+    calibrated_joules = joules + offset."""
+    out = pred.copy()
+    stiffness = out["extension_stiffness_n_per_m"].astype(float).to_numpy()
+    offset = np.full(len(out), np.nan)
+    for k, value in offsets.items():
+        offset[np.isclose(stiffness, float(k), rtol=0, atol=1e-6)] = value
+    out["calibration_offset_j"] = offset
+    out["calibrated_joules"] = out["joules"].astype(float) + offset
+    return out

@@ -1,0 +1,112 @@
+"""SQL of the simulator stage: the `predictions` table (migration 0004_sim.sql)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from hopstudy.errors import HopstudyError
+
+_RESULT_COLUMNS = ("joules", "heat_j", "mechanical_j", "ground_j", "ground_spring_j", "ground_dissipation_j",
+                   "apex_m", "max_depth_m", "stance_s", "n_samples")
+_COLUMNS = ("run_id", "point_index", "sweep_name", "condition_id", "mode", "controller", "foot_radius_m",
+            "extension_stiffness_n_per_m", "ad_coefficient_kg_per_s", "kg_scale", "bg_scale", "v0_m_per_s",
+            "dt_s", *_RESULT_COLUMNS, "status", "simulator_version")
+
+
+def _frame(df: pd.DataFrame, run_id: str, sweep_name: str, mode: str) -> pd.DataFrame:
+    from hopstudy.sim.model import SIMULATOR_VERSION
+    from hopstudy.sim.sweep import validate_grid
+
+    inputs = validate_grid(df, source=f"predictions of {sweep_name}")
+    ad = inputs["ad_coefficient_kg_per_s"].to_numpy()
+    ok = (df["status"] == "ok").to_numpy()
+    frame = pd.DataFrame({
+        "run_id": run_id,
+        "point_index": np.arange(len(df), dtype=np.int32),
+        "sweep_name": sweep_name,
+        "condition_id": df["condition_id"].astype(object).where(df["condition_id"].notna(), None).to_numpy()
+        if "condition_id" in df.columns else None,
+        "mode": mode,
+        "controller": np.where(ad > 0, "AD", "CE"),
+        "foot_radius_m": inputs["foot_radius_m"].to_numpy(),
+        "extension_stiffness_n_per_m": inputs["extension_stiffness_n_per_m"].to_numpy(),
+        "ad_coefficient_kg_per_s": np.where(ad > 0, ad, np.nan),
+        "kg_scale": inputs["kg_scale"].to_numpy(),
+        "bg_scale": inputs["bg_scale"].to_numpy(),
+        "v0_m_per_s": inputs["v0_m_per_s"].to_numpy(),
+        "dt_s": inputs["dt_s"].to_numpy(),
+    })
+    for column in _RESULT_COLUMNS:
+        if column in df.columns:
+            values = pd.to_numeric(df[column], errors="coerce").to_numpy(dtype=float)
+        elif column == "ground_j" and {"ground_spring_j", "ground_dissipation_j"} <= set(df.columns):
+            values = (df["ground_spring_j"] + df["ground_dissipation_j"]).to_numpy(dtype=float)
+        else:
+            values = np.full(len(df), np.nan)
+        if column not in ("max_depth_m", "n_samples"):
+            values = np.where(ok, values, np.nan)
+        frame[column] = values
+    frame["status"] = df["status"].astype(str).to_numpy()
+    frame["simulator_version"] = SIMULATOR_VERSION
+    return frame
+
+
+def save_predictions(wh, df: pd.DataFrame, run_id: str, sweep_name: str, mode: str) -> int:
+    """Store a run's results (run_sweep output, optionally with condition_id) under `run_id`; returns rows."""
+    if mode not in ("paper", "published"):
+        raise HopstudyError(f"mode {mode!r}: choose 'paper' or 'published'")
+    frame = _frame(df, run_id, sweep_name, mode)
+    columns = ", ".join(_COLUMNS)
+    with wh.transaction() as con:
+        exists = con.execute("SELECT count(*) FROM predictions WHERE run_id = ?", [run_id]).fetchone()[0]
+        if exists:
+            raise HopstudyError(f"predictions: run {run_id} is already stored")
+        con.register("_hopstudy_predictions", frame)
+        try:
+            con.execute(f"INSERT INTO predictions ({columns}) "
+                        f"SELECT {columns} FROM _hopstudy_predictions ORDER BY point_index")
+        finally:
+            con.unregister("_hopstudy_predictions")
+    return len(frame)
+
+
+def load_predictions(wh, run_id: str | None = None, sweep_name: str | None = None, mode: str | None = None,
+                     latest: bool = False) -> pd.DataFrame:
+    """Stored predictions, filtered by run, sweep name and mode; `latest` keeps only the newest matching run."""
+    where, params = [], []
+    for column, value in (("run_id", run_id), ("sweep_name", sweep_name), ("mode", mode)):
+        if value is not None:
+            where.append(f"{column} = ?")
+            params.append(value)
+    clause = f"WHERE {' AND '.join(where)}" if where else ""
+    if latest:
+        newest = wh.con.execute(
+            f"SELECT run_id FROM predictions {clause} GROUP BY run_id ORDER BY max(created_at) DESC, run_id DESC "
+            "LIMIT 1", params).fetchone()
+        if newest is None:
+            return wh.con.execute("SELECT * FROM predictions WHERE false").df()
+        clause = f"{clause} AND run_id = ?" if clause else "WHERE run_id = ?"
+        params.append(newest[0])
+    return wh.con.execute(f"SELECT * FROM predictions {clause} ORDER BY run_id, point_index", params).df()
+
+
+def save_calibration(wh, run_id: str, offsets: dict[float, float]) -> int:
+    """Set calibration_offset_j and calibrated_joules (joules + offset) of a run's rows, by extension
+    stiffness; returns the number of rows updated."""
+    updated = 0
+    with wh.transaction() as con:
+        for stiffness, offset in offsets.items():
+            if not math.isfinite(float(offset)):
+                raise HopstudyError(f"calibration offset for {stiffness} N/m is not a finite number")
+            before = con.execute(
+                "SELECT count(*) FROM predictions WHERE run_id = ? AND abs(extension_stiffness_n_per_m - ?) < 1e-6",
+                [run_id, float(stiffness)]).fetchone()[0]
+            con.execute(
+                "UPDATE predictions SET calibration_offset_j = ?, calibrated_joules = joules + ? "
+                "WHERE run_id = ? AND abs(extension_stiffness_n_per_m - ?) < 1e-6",
+                [float(offset), float(offset), run_id, float(stiffness)])
+            updated += before
+    return updated
