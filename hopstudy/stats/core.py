@@ -292,14 +292,23 @@ def _hedges_j(df: float) -> float:
 
 
 def _nct_ncp_ci(t_obs: float, df: float, confidence: float) -> tuple[float, float]:
-    """Limits for the noncentrality of an observed t, inverting the noncentral t cdf."""
+    """Limits for the noncentrality of an observed t, inverting the noncentral t cdf.
+
+    Solved for |t| and mirrored, since scipy's nct.cdf is unreliable far in the left tail; a NaN from
+    it deep in a tail is read as that tail's limit (0 above the observed t, 1 below)."""
+    if t_obs < 0:
+        lo, hi = _nct_ncp_ci(-t_obs, df, confidence)
+        return -hi, -lo
     tail = (1.0 - confidence) / 2.0
 
     def solve(target: float) -> float:
         def f(ncp: float) -> float:
-            return sps.nct.cdf(t_obs, df, ncp) - target
+            c = sps.nct.cdf(t_obs, df, ncp)
+            if math.isnan(c):
+                c = 0.0 if ncp > t_obs else 1.0
+            return c - target
 
-        width = 10.0 + abs(t_obs)
+        width = 4.0 + abs(t_obs) / 2.0
         lo, hi = t_obs - width, t_obs + width
         while f(lo) < 0:
             lo -= width
