@@ -67,6 +67,7 @@ def whole_design_anova(df: pd.DataFrame, response: str = "joules_per_jump",
     design, dropped rows or single-level factors."""
     import statsmodels.formula.api as smf
     from statsmodels.stats.anova import anova_lm
+    from statsmodels.tools import sm_exceptions
 
     if typ not in (2, 3):
         raise HopstudyError(f"whole_design_anova: typ must be 2 or 3, got {typ}")
@@ -83,15 +84,18 @@ def whole_design_anova(df: pd.DataFrame, response: str = "joules_per_jump",
     if len(cells) < n_cells:
         notes.append(f"{n_cells - len(cells)} of {n_cells} design cells are empty; some interactions are "
                      "not estimable")
-    model = smf.ols(_fixed_formula(response, used, sum_contrasts=typ == 3), data=data).fit()
+    with warnings.catch_warnings():
+        # a rank-deficient design is reported in the note instead
+        for category in (RuntimeWarning, sm_exceptions.ValueWarning,
+                         getattr(sm_exceptions, "SingularMatrixWarning", RuntimeWarning)):
+            warnings.simplefilter("ignore", category)
+        model = smf.ols(_fixed_formula(response, used, sum_contrasts=typ == 3), data=data).fit()
+        table = anova_lm(model, typ=typ)
     if model.df_resid < 1:
         notes.append("no residual degrees of freedom; F-tests impossible")
     rank = int(np.linalg.matrix_rank(model.model.exog))
     if rank < model.model.exog.shape[1]:
         notes.append(f"design matrix rank {rank} < {model.model.exog.shape[1]} columns")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        table = anova_lm(model, typ=typ)
     table = table.drop(index=[i for i in table.index if i == "Intercept"])
     ss_resid = float(table.loc["Residual", "sum_sq"])
     note = "; ".join(n for n in notes if n)
