@@ -1,0 +1,623 @@
+// hopstudy review page: the queue, one jump's trace with its events and flags, and decisions.
+"use strict";
+
+(function () {
+  const TOKEN = document.querySelector('meta[name="hopstudy-token"]').content;
+  const SVG_NS = "http://www.w3.org/2000/svg";
+  const EVENTS = [
+    { key: "t_release_s", label: "release", cls: "ev-release" },
+    { key: "t_touchdown_s", label: "touchdown", cls: "ev-touchdown" },
+    { key: "t_liftoff_s", label: "liftoff", cls: "ev-liftoff" },
+    { key: "t_apex_s", label: "apex", cls: "ev-apex" },
+    { key: "t_catch_s", label: "catch", cls: "ev-catch" },
+  ];
+
+  const state = {
+    order: [],
+    byId: new Map(),
+    current: null,
+    progress: null,
+    view: null,
+    sending: false,
+    loadSeq: 0,
+  };
+
+  const $ = (id) => document.getElementById(id);
+
+  class ApiError extends Error {
+    constructor(status, message, busy) {
+      super(message);
+      this.status = status;
+      this.busy = busy;
+    }
+  }
+
+  async function api(path, options) {
+    let response;
+    try {
+      response = await fetch(path, Object.assign({ cache: "no-store", credentials: "same-origin" }, options || {}));
+    } catch (err) {
+      throw new ApiError(0, "the review server does not answer (is `hopstudy review` still running?)", false);
+    }
+    let body = null;
+    try {
+      body = await response.json();
+    } catch (err) {
+      body = null;
+    }
+    if (!response.ok) {
+      const message = (body && body.error) || response.status + " " + response.statusText;
+      throw new ApiError(response.status, message, response.status === 503 || Boolean(body && body.busy));
+    }
+    return body;
+  }
+
+  function showBanner(err, what) {
+    const banner = $("banner");
+    banner.className = err.busy ? "busy" : "error";
+    const prefix = err.busy ? "Warehouse busy" : "Error";
+    banner.textContent = prefix + (what ? " (" + what + ")" : "") + ": " + err.message;
+    banner.hidden = false;
+  }
+
+  function clearBanner() {
+    $("banner").hidden = true;
+    $("banner").textContent = "";
+  }
+
+  // ---- values ---------------------------------------------------------------------------------
+
+  function flagList(value) {
+    if (value === null || value === undefined) return [];
+    if (Array.isArray(value)) return value.map(String).filter((s) => s.trim() !== "");
+    return String(value).split(/[,;|\s]+/).filter((s) => s !== "");
+  }
+
+  function decisionOf(row) {
+    return (row && row.decision) || "pending";
+  }
+
+  function fmt(value, digits) {
+    return value === null || value === undefined || Number.isNaN(value) ? "—" : Number(value).toFixed(digits);
+  }
+
+  function columns(samples) {
+    if (!samples) return { t: [], y: [] };
+    if (Array.isArray(samples)) {
+      return { t: samples.map((s) => s.t_s), y: samples.map((s) => s.com_m) };
+    }
+    return { t: samples.t_s || [], y: samples.com_m || [] };
+  }
+
+  function eventsOf(data) {
+    const merged = {};
+    for (const part of [data.jump, data, data.events]) {
+      if (!part || typeof part !== "object") continue;
+      for (const [k, v] of Object.entries(part)) {
+        if (v !== null && v !== undefined && typeof v !== "object") merged[k] = v;
+      }
+    }
+    return merged;
+  }
+
+  // ---- queue ----------------------------------------------------------------------------------
+
+  function renderProgress() {
+    const p = state.progress;
+    if (!p) return;
+    $("progress").textContent = p.decided + " / " + p.total + " decided";
+    $("progress-bar").style.width = (p.total ? (100 * p.decided) / p.total : 0).toFixed(1) + "%";
+    $("counts").textContent = p.accepted + " accepted · " + p.rejected + " rejected · " + p.pending + " pending";
+  }
+
+  function queueItem(row) {
+    const li = document.createElement("li");
+    li.dataset.jumpId = row.jump_id;
+    const dot = document.createElement("span");
+    dot.className = "dot";
+    const name = document.createElement("span");
+    name.className = "qid";
+    name.textContent = row.jump_id;
+    const flag = document.createElement("span");
+    flag.className = "qflag";
+    li.append(dot, name, flag);
+    li.addEventListener("click", () => show(row.jump_id));
+    return li;
+  }
+
+  function updateQueueItem(li, row) {
+    const flags = flagList(row.auto_flags);
+    li.className = "q-" + decisionOf(row) + (flags.length ? " flagged" : "") + (row.jump_id === state.current ? " current" : "");
+    li.querySelector(".qflag").textContent = flags.length ? "⚑ " + flags.length : "";
+    li.title = decisionOf(row) + (flags.length ? " · flags: " + flags.join(", ") : "");
+  }
+
+  function renderQueue() {
+    const list = $("queue");
+    const existing = new Map();
+    for (const li of list.children) existing.set(li.dataset.jumpId, li);
+    for (const id of state.order) {
+      let li = existing.get(id);
+      if (!li) {
+        li = queueItem(state.byId.get(id));
+        list.append(li);
+      }
+      updateQueueItem(li, state.byId.get(id));
+    }
+  }
+
+  async function loadQueue() {
+    const data = await api("/api/queue");
+    $("reviewer").textContent = data.reviewer;
+    state.progress = data.progress;
+    for (const row of data.jumps) {
+      if (!state.byId.has(row.jump_id)) state.order.push(row.jump_id);
+      state.byId.set(row.jump_id, row);
+    }
+    renderProgress();
+    renderQueue();
+  }
+
+  function nextPendingAfter(id) {
+    const start = state.order.indexOf(id);
+    const n = state.order.length;
+    for (let k = 1; k <= n; k++) {
+      const candidate = state.order[(start + k + n) % n];
+      if (decisionOf(state.byId.get(candidate)) === "pending") return candidate;
+    }
+    return null;
+  }
+
+  function step(delta) {
+    if (!state.order.length) return;
+    const i = state.order.indexOf(state.current);
+    const j = Math.min(Math.max(i + delta, 0), state.order.length - 1);
+    if (j !== i) show(state.order[j]);
+  }
+
+  // ---- one jump -------------------------------------------------------------------------------
+
+  async function show(id) {
+    if (!id) return;
+    closeReject();
+    state.current = id;
+    if (decodeHash() !== id) history.replaceState(null, "", "#" + encodeURIComponent(id));
+    for (const li of $("queue").children) li.classList.toggle("current", li.dataset.jumpId === id);
+    const li = [...$("queue").children].find((el) => el.dataset.jumpId === id);
+    if (li) li.scrollIntoView({ block: "nearest" });
+    renderHead();
+    const seq = ++state.loadSeq;
+    document.body.dataset.loaded = "";
+    try {
+      const data = await api("/api/jump/" + encodeURIComponent(id));
+      if (seq !== state.loadSeq) return;
+      state.view = data;
+      clearBanner();
+      renderJump(data);
+      document.body.dataset.loaded = id;
+    } catch (err) {
+      if (seq !== state.loadSeq) return;
+      state.view = null;
+      showBanner(err, "jump " + id);
+      clearCharts();
+    }
+  }
+
+  function renderHead() {
+    const id = state.current;
+    const row = state.byId.get(id) || { jump_id: id };
+    const decision = decisionOf(row);
+    $("jump-title").textContent = id;
+    const badge = $("jump-decision");
+    badge.textContent = decision;
+    badge.className = "badge d-" + decision;
+    const i = state.order.indexOf(id);
+    $("jump-pos").textContent = i >= 0 ? "queue position " + (i + 1) + " of " + state.order.length : "";
+    $("decided-note").textContent =
+      decision === "pending"
+        ? "Not decided yet."
+        : decision + " by " + (row.decided_by || "?") + (row.decided_at ? " at " + String(row.decided_at).replace("T", " ").slice(0, 19) : "") +
+          (row.reason ? " — " + row.reason : "");
+    const flags = flagList(row.auto_flags);
+    renderFlags(flags);
+  }
+
+  function renderFlags(flags) {
+    const ul = $("flags");
+    ul.replaceChildren();
+    if (!flags.length) {
+      const li = document.createElement("li");
+      li.className = "none";
+      li.textContent = "none";
+      ul.append(li);
+      return;
+    }
+    for (const f of flags) {
+      const li = document.createElement("li");
+      li.className = "flag";
+      li.textContent = f;
+      ul.append(li);
+    }
+  }
+
+  function renderJump(data) {
+    const row = Object.assign({}, state.byId.get(state.current) || {}, data.jump || {});
+    if (data.jump) state.byId.set(state.current, Object.assign(state.byId.get(state.current) || {}, data.jump));
+    renderHead();
+    const flags = data.flags !== undefined && data.flags !== null ? flagList(data.flags) : flagList(row.auto_flags);
+    renderFlags(flags);
+    const ev = eventsOf(data);
+    const { t, y } = columns(data.samples);
+    const t0 = ev.t_release_s !== undefined ? ev.t_release_s : t.length ? t[0] : 0;
+    drawFull($("trace-full"), t, y, ev, t0);
+    drawApex($("trace-apex"), t, y, ev, t0);
+    renderEvents(ev, t0);
+  }
+
+  function renderEvents(ev, t0) {
+    const rows = [
+      ["release", ev.t_release_s],
+      ["touchdown", ev.t_touchdown_s],
+      ["liftoff", ev.t_liftoff_s],
+      ["apex", ev.t_apex_s],
+      ["catch", ev.t_catch_s],
+    ];
+    const tbody = $("events").tBodies[0];
+    tbody.replaceChildren();
+    const head = document.createElement("tr");
+    const times = document.createElement("tr");
+    const rel = document.createElement("tr");
+    head.append(cell("th", "event"));
+    times.append(cell("th", "t (s)"));
+    rel.append(cell("th", "t − release (s)"));
+    for (const [name, value] of rows) {
+      head.append(cell("th", name));
+      times.append(cell("td", fmt(value, 3)));
+      rel.append(cell("td", value === undefined ? "—" : fmt(value - t0, 3)));
+    }
+    head.append(cell("th", "apex height"), cell("th", "flight"));
+    times.append(cell("td", fmt(ev.apex_m, 4) + " m", "apex-value"), cell("td", fmt(ev.flight_s, 3) + " s"));
+    rel.append(cell("td", ""), cell("td", ""));
+    tbody.append(head, times, rel);
+  }
+
+  function cell(tag, text, cls) {
+    const el = document.createElement(tag);
+    el.textContent = text;
+    if (cls) el.className = cls;
+    return el;
+  }
+
+  // ---- drawing --------------------------------------------------------------------------------
+
+  function svgEl(name, attrs, text) {
+    const el = document.createElementNS(SVG_NS, name);
+    for (const [k, v] of Object.entries(attrs || {})) el.setAttribute(k, v);
+    if (text !== undefined) el.textContent = text;
+    return el;
+  }
+
+  function niceTicks(lo, hi, count) {
+    const span = hi - lo;
+    if (!(span > 0)) return [lo];
+    const raw = span / count;
+    const mag = Math.pow(10, Math.floor(Math.log10(raw)));
+    const stepSize = [1, 2, 2.5, 5, 10].map((m) => m * mag).find((s) => s >= raw) || 10 * mag;
+    const ticks = [];
+    for (let v = Math.ceil(lo / stepSize) * stepSize; v <= hi + stepSize * 1e-9; v += stepSize) ticks.push(v);
+    return ticks;
+  }
+
+  function decimals(ticks) {
+    if (ticks.length < 2) return 3;
+    const s = Math.abs(ticks[1] - ticks[0]);
+    for (let d = 0; d < 6; d++) {
+      const scaled = s * Math.pow(10, d);
+      if (Math.abs(scaled - Math.round(scaled)) < 1e-6 * Math.max(1, scaled)) return d;
+    }
+    return 6;
+  }
+
+  function clearCharts() {
+    $("trace-full").replaceChildren();
+    $("trace-apex").replaceChildren();
+    $("events").tBodies[0].replaceChildren();
+  }
+
+  function frame(svg, xr, yr, ylabel, xlabel) {
+    const W = svg.viewBox.baseVal.width;
+    const H = svg.viewBox.baseVal.height;
+    const m = { l: 64, r: 16, t: 34, b: 38 };
+    const sx = (x) => m.l + ((x - xr[0]) / (xr[1] - xr[0])) * (W - m.l - m.r);
+    const sy = (y) => H - m.b - ((y - yr[0]) / (yr[1] - yr[0])) * (H - m.t - m.b);
+    svg.replaceChildren();
+    svg.append(svgEl("rect", { x: m.l, y: m.t, width: W - m.l - m.r, height: H - m.t - m.b, class: "plot-bg" }));
+    const xt = niceTicks(xr[0], xr[1], 8);
+    const yt = niceTicks(yr[0], yr[1], 5);
+    const xd = decimals(xt);
+    const yd = decimals(yt);
+    for (const x of xt) {
+      svg.append(svgEl("line", { x1: sx(x), x2: sx(x), y1: m.t, y2: H - m.b, class: "grid" }));
+      svg.append(svgEl("text", { x: sx(x), y: H - m.b + 14, class: "tick", "text-anchor": "middle" }, x.toFixed(xd)));
+    }
+    for (const y of yt) {
+      svg.append(svgEl("line", { x1: m.l, x2: W - m.r, y1: sy(y), y2: sy(y), class: "grid" }));
+      svg.append(svgEl("text", { x: m.l - 6, y: sy(y) + 4, class: "tick", "text-anchor": "end" }, y.toFixed(yd)));
+    }
+    svg.append(svgEl("text", { x: (m.l + W - m.r) / 2, y: H - 6, class: "axis", "text-anchor": "middle" }, xlabel));
+    svg.append(svgEl("text", { x: 14, y: (m.t + H - m.b) / 2, class: "axis", "text-anchor": "middle",
+      transform: "rotate(-90 14 " + (m.t + H - m.b) / 2 + ")" }, ylabel));
+    const clipId = svg.id + "-clip";
+    const clip = svgEl("clipPath", { id: clipId });
+    clip.append(svgEl("rect", { x: m.l, y: m.t, width: W - m.l - m.r, height: H - m.t - m.b }));
+    svg.append(clip);
+    return { sx, sy, m, W, H, clip: "url(#" + clipId + ")" };
+  }
+
+  function medianStep(t) {
+    const d = [];
+    for (let i = 1; i < t.length; i++) d.push(t[i] - t[i - 1]);
+    d.sort((a, b) => a - b);
+    return d.length ? d[Math.floor(d.length / 2)] : 0;
+  }
+
+  function drawLine(svg, f, t, y, xr) {
+    const dt = medianStep(t);
+    let gaps = 0;
+    const g = svgEl("g", { "clip-path": f.clip });
+    let pts = [];
+    const flush = () => {
+      if (pts.length > 1) g.append(svgEl("polyline", { points: pts.join(" "), class: "trace" }));
+      else if (pts.length === 1) {
+        const [px, py] = pts[0].split(",");
+        g.append(svgEl("circle", { cx: px, cy: py, r: 1.5, class: "trace-dot" }));
+      }
+      pts = [];
+    };
+    for (let i = 0; i < t.length; i++) {
+      if (y[i] === null || t[i] < xr[0] - dt || t[i] > xr[1] + dt) {
+        flush();
+        continue;
+      }
+      if (i > 0 && dt > 0 && t[i] - t[i - 1] > 1.5 * dt && pts.length) {
+        const band = svgEl("rect", { x: f.sx(t[i - 1]), y: f.m.t, width: Math.max(2, f.sx(t[i]) - f.sx(t[i - 1])),
+          height: f.H - f.m.t - f.m.b, class: "gap" });
+        band.append(svgEl("title", {}, "no samples for " + ((t[i] - t[i - 1]) * 1000).toFixed(0) + " ms (dropped packets)"));
+        g.append(band);
+        gaps += 1;
+        flush();
+      }
+      pts.push(f.sx(t[i]).toFixed(1) + "," + f.sy(y[i]).toFixed(1));
+    }
+    flush();
+    svg.append(g);
+    return gaps;
+  }
+
+  function drawEvents(svg, f, ev, xr, shift) {
+    let labelRow = 0;
+    let lastX = -1e9;
+    for (const e of EVENTS) {
+      const v = ev[e.key];
+      if (v === undefined || v === null || v < xr[0] || v > xr[1]) continue;
+      const x = f.sx(v - shift);
+      svg.append(svgEl("line", { x1: x, x2: x, y1: f.m.t, y2: f.H - f.m.b, class: "event " + e.cls }));
+      labelRow = x - lastX < 80 ? (labelRow + 1) % 2 : 0;
+      lastX = x;
+      svg.append(svgEl("text", { x: x, y: f.m.t - 5 - 13 * labelRow, class: "ev-label " + e.cls,
+        "text-anchor": "middle" }, e.label));
+    }
+  }
+
+  function extent(values) {
+    let lo = Infinity;
+    let hi = -Infinity;
+    for (const v of values) {
+      if (v === null || v === undefined || Number.isNaN(v)) continue;
+      if (v < lo) lo = v;
+      if (v > hi) hi = v;
+    }
+    return [lo, hi];
+  }
+
+  function padded(lo, hi, frac, minSpan) {
+    if (!Number.isFinite(lo) || !Number.isFinite(hi)) return [0, 1];
+    let span = hi - lo;
+    if (span < minSpan) {
+      const mid = (lo + hi) / 2;
+      lo = mid - minSpan / 2;
+      hi = mid + minSpan / 2;
+      span = minSpan;
+    }
+    return [lo - frac * span, hi + frac * span];
+  }
+
+  function drawApexMark(svg, f, ev, shift, xr) {
+    if (ev.apex_m === undefined || ev.apex_m === null) return;
+    const yA = f.sy(ev.apex_m);
+    svg.append(svgEl("line", { x1: f.m.l, x2: f.W - f.m.r, y1: yA, y2: yA, class: "apex-line" }));
+    if (ev.t_apex_s !== undefined && ev.t_apex_s !== null && ev.t_apex_s >= xr[0] + shift && ev.t_apex_s <= xr[1] + shift) {
+      svg.append(svgEl("circle", { cx: f.sx(ev.t_apex_s - shift), cy: yA, r: 5, class: "apex-point" }));
+    }
+    const tx = ev.t_apex_s !== undefined && ev.t_apex_s !== null ? f.sx(ev.t_apex_s - shift) : f.W - f.m.r;
+    const right = tx > f.W - f.m.r - 140;
+    svg.append(svgEl("text", { x: right ? tx - 10 : tx + 10, y: yA + 16, class: "apex-text",
+      "text-anchor": right ? "end" : "start" }, "apex " + fmt(ev.apex_m, 4) + " m"));
+  }
+
+  function drawFull(svg, t, y, ev, t0) {
+    const rel = t.map((v) => v - t0);
+    const xr = padded(...extent(rel), 0.01, 0.05);
+    const ys = extent(y.concat(ev.apex_m !== undefined ? [ev.apex_m] : []));
+    const yr = padded(ys[0], ys[1], 0.06, 0.01);
+    const f = frame(svg, xr, yr, "centre of mass (m)", "time since release (s)");
+    const gaps = drawLine(svg, f, rel, y, xr);
+    $("gap-note").hidden = gaps === 0;
+    const shifted = {};
+    for (const e of EVENTS) if (ev[e.key] !== undefined && ev[e.key] !== null) shifted[e.key] = ev[e.key] - t0;
+    drawEvents(svg, f, shifted, xr, 0);
+    drawApexMark(svg, f, ev, t0, xr);
+    if (!t.length) svg.append(svgEl("text", { x: f.W / 2, y: f.H / 2, class: "empty", "text-anchor": "middle" }, "no samples in this window"));
+  }
+
+  function drawApex(svg, t, y, ev, t0) {
+    const tA = ev.t_apex_s;
+    if (tA === undefined || tA === null) {
+      const f = frame(svg, [0, 1], [0, 1], "centre of mass (m)", "time since release (s)");
+      svg.append(svgEl("text", { x: f.W / 2, y: f.H / 2, class: "empty", "text-anchor": "middle" }, "no apex detected"));
+      return;
+    }
+    const flight = ev.flight_s || (ev.t_liftoff_s !== undefined && ev.t_catch_s !== undefined ? ev.t_catch_s - ev.t_liftoff_s : 0.3);
+    const half = Math.max(0.02, Math.min(0.5, 0.18 * flight));
+    const xr = [tA - half - t0, tA + half - t0];
+    const rel = t.map((v) => v - t0);
+    const inside = [];
+    for (let i = 0; i < rel.length; i++) if (rel[i] >= xr[0] && rel[i] <= xr[1]) inside.push(y[i]);
+    const ys = extent(inside.concat(ev.apex_m !== undefined ? [ev.apex_m] : []));
+    const yr = padded(ys[0], ys[1], 0.15, 0.002);
+    const f = frame(svg, xr, yr, "centre of mass (m)", "time since release (s)");
+    drawLine(svg, f, rel, y, xr);
+    for (let i = 0; i < rel.length; i++) {
+      if (rel[i] >= xr[0] && rel[i] <= xr[1] && y[i] !== null) {
+        svg.append(svgEl("circle", { cx: f.sx(rel[i]), cy: f.sy(y[i]), r: 1.6, class: "trace-dot", "clip-path": f.clip }));
+      }
+    }
+    const shifted = {};
+    for (const e of EVENTS) if (ev[e.key] !== undefined && ev[e.key] !== null) shifted[e.key] = ev[e.key] - t0;
+    drawEvents(svg, f, shifted, xr, 0);
+    drawApexMark(svg, f, ev, t0, xr);
+  }
+
+  // ---- decisions ------------------------------------------------------------------------------
+
+  async function decide(decision, reason) {
+    const id = state.current;
+    if (!id || state.sending) return false;
+    state.sending = true;
+    document.body.classList.add("sending");
+    try {
+      const result = await api("/api/decision", {
+        method: "POST",
+        headers: { "Content-Type": "application/json", "X-Hopstudy-Token": TOKEN },
+        body: JSON.stringify({ jump_id: id, decision: decision, reason: reason || null }),
+      });
+      clearBanner();
+      state.byId.set(id, Object.assign(state.byId.get(id) || {}, result.jump, reason ? { reason: reason } : {}));
+      state.progress = result.progress;
+      renderProgress();
+      renderQueue();
+      const next = nextPendingAfter(id);
+      if (next) {
+        show(next);
+      } else {
+        renderHead();
+        $("decided-note").textContent += "  All jumps in the queue are decided.";
+      }
+      return true;
+    } catch (err) {
+      showBanner(err, "decision on " + id + " not saved");
+      return false;
+    } finally {
+      state.sending = false;
+      document.body.classList.remove("sending");
+    }
+  }
+
+  function openReject() {
+    if (!state.current) return;
+    $("reject-id").textContent = state.current;
+    $("reason-error").hidden = true;
+    $("reject-form").hidden = false;
+    $("reason").value = "";
+    $("reason").focus();
+  }
+
+  function closeReject() {
+    $("reject-form").hidden = true;
+    $("reason-error").hidden = true;
+    if (document.activeElement === $("reason")) $("reason").blur();
+  }
+
+  async function submitReject(event) {
+    event.preventDefault();
+    const reason = $("reason").value.trim();
+    if (!reason) {
+      $("reason-error").hidden = false;
+      $("reason").focus();
+      return;
+    }
+    const ok = await decide("rejected", reason);
+    if (ok) closeReject();
+  }
+
+  function onKey(event) {
+    if (event.ctrlKey || event.metaKey || event.altKey) return;
+    const target = event.target;
+    if (target && (target.tagName === "INPUT" || target.tagName === "TEXTAREA")) {
+      if (event.key === "Escape") {
+        event.preventDefault();
+        closeReject();
+      }
+      return;
+    }
+    const key = event.key.toLowerCase();
+    if (key === "a") {
+      event.preventDefault();
+      decide("accepted", null);
+    } else if (key === "r") {
+      event.preventDefault();
+      openReject();
+    } else if (key === "n") {
+      event.preventDefault();
+      step(1);
+    } else if (key === "p") {
+      event.preventDefault();
+      step(-1);
+    } else if (key === "escape") {
+      closeReject();
+    }
+  }
+
+  function decodeHash() {
+    const raw = location.hash.replace(/^#/, "");
+    if (!raw) return null;
+    try {
+      return decodeURIComponent(raw);
+    } catch (err) {
+      return null;
+    }
+  }
+
+  async function start() {
+    $("accept").addEventListener("click", () => decide("accepted", null));
+    $("reject").addEventListener("click", openReject);
+    $("next").addEventListener("click", () => step(1));
+    $("prev").addEventListener("click", () => step(-1));
+    $("reject-form").addEventListener("submit", submitReject);
+    $("reject-cancel").addEventListener("click", closeReject);
+    document.addEventListener("keydown", onKey);
+    window.addEventListener("hashchange", () => {
+      const id = decodeHash();
+      if (id && id !== state.current) show(id);
+    });
+    try {
+      await loadQueue();
+    } catch (err) {
+      showBanner(err, "loading the queue");
+      $("progress").textContent = "queue not loaded";
+      return;
+    }
+    const wanted = decodeHash();
+    if (wanted) {
+      show(wanted);
+    } else if (state.order.length) {
+      const first = state.order.find((id) => decisionOf(state.byId.get(id)) === "pending") || state.order[0];
+      show(first);
+    } else {
+      $("jump-title").textContent = "No jumps in the warehouse yet";
+      $("decided-note").textContent = "Run `hopstudy ingest` and `hopstudy jumps` first.";
+    }
+  }
+
+  start();
+})();
