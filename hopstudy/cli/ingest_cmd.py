@@ -1,0 +1,48 @@
+"""`hopstudy ingest PATH...`: raw sheets, charger logs, passive calibrations and pot logs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from hopstudy.cli.common import WarehouseOpt, app, out, stage
+
+
+@app.command()
+def ingest(
+    paths: Annotated[list[Path], typer.Argument(help="Raw files or folders (kind detected by content).")],
+    kind: Annotated[str | None, typer.Option("--kind", help="Force the kind: sheet, charger, passive or pot.")] = None,
+    experiment: Annotated[
+        str | None, typer.Option("--experiment", help="Experiment id for a pot log whose header has none.")
+    ] = None,
+    protocol: Annotated[
+        Path | None, typer.Option("--protocol", help="Protocol file (default: the stored plan's protocol).")
+    ] = None,
+    warehouse: WarehouseOpt = None,
+) -> None:
+    """Ingest raw files into the warehouse, one transaction per file; the same bytes again change nothing.
+
+    Example: hopstudy ingest raw/2021-03/sheet.csv raw/2021-03/passive.csv
+    """
+    from hopstudy.ingest.stage import ingest_paths
+    from hopstudy.protocol import load_protocol
+    from hopstudy.store.db import Warehouse
+
+    def run():
+        proto = load_protocol(protocol) if protocol else None
+        with Warehouse.open(warehouse) as wh:
+            return ingest_paths(wh, paths, kind=kind, experiment_id=experiment, protocol=proto)
+
+    report = stage(run)
+    for f in report.files:
+        damage = f", {f.lines_damaged} damaged line(s)" if f.lines_damaged else ""
+        out.print(f"{f.outcome:11s} {f.kind:7s} v{f.version} {f.path} ({f.lines_total} lines{damage})", markup=False)
+    for w in report.warnings:
+        out.print(f"warning: {w}", markup=False)
+    if report.missing_planned:
+        out.print(f"planned but not run: {len(report.missing_planned)} ({', '.join(report.missing_planned[:10])}"
+                  f"{', ...' if len(report.missing_planned) > 10 else ''})", markup=False)
+    if report.unplanned_runs:
+        out.print(f"unplanned runs: {', '.join(report.unplanned_runs)}", markup=False)

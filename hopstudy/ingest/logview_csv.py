@@ -1,0 +1,84 @@
+"""LogView CSV export reader (raw-formats section 3).
+
+`;` separated, a header with units in brackets (German or English), decimal comma, space padding.
+The capacity column is the one whose unit is `[mAh]`; the file is one charge phase from 0, so its
+charged mAh is that column's last value.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+
+from hopstudy.errors import HopstudyError
+from hopstudy.ingest.icharger import ChargeLog, ChargeRun
+
+_UNIT = re.compile(r"\[([^\]]*)\]")
+_VOLTAGE_NAMES = ("spannung", "voltage", "u ")
+
+
+def decode_text(data: bytes) -> str:
+    """UTF-8 (BOM tolerated), else Latin-1 (older Windows exports)."""
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        return data.decode("latin-1")
+
+
+def _number(text: str) -> float:
+    value = float(text.strip().replace(",", "."))
+    if not math.isfinite(value):
+        raise ValueError(text)
+    return value
+
+
+def looks_like_logview(head: str) -> bool:
+    first = head.lstrip("\ufeff").split("\n", 1)[0]
+    return ";" in first and "[mAh]" in first.replace(" ", "")
+
+
+def read_logview_csv(data: bytes, path: object = "<logview csv>") -> ChargeLog:
+    """Parse a LogView CSV export; rows with a field that is not a number are skipped and counted."""
+    lines = decode_text(data).split("\n")
+    if lines and lines[-1].strip() == "":
+        lines.pop()
+    if not lines:
+        raise HopstudyError(f"{path}:1: empty file")
+    header = [h.strip() for h in lines[0].rstrip("\r").split(";")]
+    units = [(_UNIT.search(h).group(1).strip() if _UNIT.search(h) else "") for h in header]
+    cap_cols = [i for i, u in enumerate(units) if u.lower() == "mah"]
+    if not cap_cols:
+        raise HopstudyError(f"{path}:1: no column with the unit [mAh] in the header")
+    cap = cap_cols[0]
+    volt = next((i for i, (h, u) in enumerate(zip(header, units))
+                 if u == "V" and h.lower().startswith(_VOLTAGE_NAMES)),
+                next((i for i, u in enumerate(units) if u == "V"), None))
+    damaged: list[tuple[int, str, str]] = []
+    first_line = last_line = None
+    last_cap = None
+    last_v = None
+    n = 0
+    for idx, raw in enumerate(lines[1:], start=2):
+        text = raw.rstrip("\r")
+        if not text.strip():
+            continue
+        parts = text.split(";")
+        if len(parts) != len(header):
+            damaged.append((idx, f"{len(parts)} fields, the header has {len(header)}", text[:80]))
+            continue
+        try:
+            value = _number(parts[cap])
+            voltage = _number(parts[volt]) if volt is not None else None
+        except ValueError:
+            damaged.append((idx, "a field that is not a number", text[:80]))
+            continue
+        first_line = idx if first_line is None else first_line
+        last_line = idx
+        last_cap, last_v = value, voltage
+        n += 1
+    runs = ()
+    if n:
+        runs = (ChargeRun(1, first_line, last_line, n, 1, 0.0, last_cap, last_v, last_cap),)
+    return ChargeLog("logview", None, None, None, len(lines), n, 0, runs, tuple(damaged))

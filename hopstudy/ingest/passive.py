@@ -1,0 +1,39 @@
+"""Passive-draw calibration CSV reader (raw-formats section 4).
+
+Columns `date,duration_min,charged_mah` (+ optional `charger_log`, `notes`); a bad row is an error.
+"""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from hopstudy.errors import HopstudyError
+from hopstudy.ingest.sheet import read_table, to_date, to_float
+
+PASSIVE_REQUIRED = ("date", "duration_min")
+
+
+def read_passive(data: bytes, path: object = "<passive>") -> tuple[pd.DataFrame, int]:
+    """Calibration points: date, duration_min, charged_mah (or a charger_log to read it from)."""
+    table = read_table(data, path)
+    missing = [c for c in PASSIVE_REQUIRED if c not in table.columns]
+    if missing:
+        raise HopstudyError(f"{path}:1: passive-draw calibration header lacks column(s) {', '.join(missing)}")
+    if "charged_mah" not in table.columns and "charger_log" not in table.columns:
+        raise HopstudyError(f"{path}:1: passive-draw calibration needs a charged_mah or charger_log column")
+    out = []
+    for line, row in table.rows:
+        charged = row.get("charged_mah", "")
+        log = row.get("charger_log", "") or None
+        if not charged and not log:
+            raise HopstudyError(f"{path}:{line}: neither charged_mah nor charger_log is given")
+        out.append({
+            "line_no": line,
+            "date": to_date(row["date"], path, line),
+            "duration_min": to_float(row["duration_min"], "duration_min", path, line, positive=True),
+            "charged_mah": to_float(charged, "charged_mah", path, line) if charged else None,
+            "charger_log": log,
+            "notes": row.get("notes", "") or None,
+        })
+    return pd.DataFrame(out, columns=["line_no", "date", "duration_min", "charged_mah", "charger_log",
+                                      "notes"]), table.lines_total

@@ -1,0 +1,411 @@
+"""The ingest stage: raw files in, warehouse rows out, one transaction per file.
+
+Each file is read, hashed and parsed before anything is written; a parse error names the file,
+line and reason and writes nothing. Same bytes under the same path change nothing; changed bytes
+are a new version, and what derived from the old version is marked stale (never deleted).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from hopstudy.energy import fit_passive
+from hopstudy.errors import HopstudyError
+from hopstudy.ingest.detect import check_kind, detect_kind
+from hopstudy.ingest.icharger import ChargeLog, read_icharger
+from hopstudy.ingest.logview_csv import decode_text, looks_like_logview, read_logview_csv
+from hopstudy.ingest.passive import read_passive
+from hopstudy.ingest.sheet import read_sheet
+from hopstudy.ingest.stringpot import REASONS, parse_header, read_pot_log
+from hopstudy.protocol import Protocol
+from hopstudy.store import ingest_sql
+from hopstudy.store.db import Warehouse
+from hopstudy.store.plan_sql import load_protocol_json, plan_slots
+
+_ORDER = {"passive": 0, "charger": 1, "pot": 2, "sheet": 3}
+
+
+@dataclass(frozen=True)
+class FileResult:
+    """What happened to one raw file."""
+
+    path: str
+    kind: str
+    sha256: str
+    outcome: str
+    version: int
+    lines_total: int
+    lines_damaged: int
+    experiment_id: str | None = None
+
+
+@dataclass(frozen=True)
+class IngestReport:
+    """Files ingested / unchanged / new versions, damage per file, plan deviations, warnings."""
+
+    files: tuple[FileResult, ...]
+    missing_planned: tuple[str, ...]
+    unplanned_runs: tuple[str, ...]
+    warnings: tuple[str, ...] = field(default=())
+
+    def _paths(self, outcome: str) -> tuple[str, ...]:
+        return tuple(f.path for f in self.files if f.outcome == outcome)
+
+    @property
+    def ingested(self) -> tuple[str, ...]:
+        return self._paths("ingested")
+
+    @property
+    def unchanged(self) -> tuple[str, ...]:
+        return self._paths("unchanged")
+
+    @property
+    def new_versions(self) -> tuple[str, ...]:
+        return self._paths("new_version")
+
+    @property
+    def damaged(self) -> dict[str, int]:
+        return {f.path: f.lines_damaged for f in self.files if f.lines_damaged}
+
+
+@dataclass
+class _Context:
+    wh: Warehouse
+    protocol: Protocol | None
+    forced_kind: str | None
+    experiment_id: str | None
+    done: dict[str, FileResult] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    slots: pd.DataFrame | None = None
+
+
+@dataclass(frozen=True)
+class _Raw:
+    path: str
+    data: bytes
+    sha256: str
+
+
+def _read(path: Path) -> _Raw:
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise HopstudyError(f"{path}: cannot read: {exc.strerror}") from None
+    return _Raw(str(path.resolve()), data, hashlib.sha256(data).hexdigest())
+
+
+def _expand(paths: list[Path]) -> list[Path]:
+    out = []
+    for p in paths:
+        if p.is_dir():
+            out.extend(sorted(q for q in p.rglob("*") if q.is_file() and not q.name.startswith(".")))
+        elif p.exists():
+            out.append(p)
+        else:
+            raise HopstudyError(f"{p}: no such file")
+    return out
+
+
+def _protocol(ctx: _Context) -> Protocol:
+    if ctx.protocol is None:
+        stored = None
+        slots = _slots(ctx)
+        if not slots.empty:
+            pid = ctx.wh.con.execute("SELECT protocol_id FROM plans WHERE plan_id = ?",
+                                     [slots["plan_id"].iloc[0]]).fetchone()[0]
+            stored = load_protocol_json(ctx.wh, pid)
+        if stored is None:
+            stored = load_protocol_json(ctx.wh)
+        if stored is None:
+            raise HopstudyError("no protocol: store a plan first (`hopstudy plan`) or pass the protocol")
+        ctx.protocol = Protocol.model_validate(stored)
+    return ctx.protocol
+
+
+def _slots(ctx: _Context) -> pd.DataFrame:
+    if ctx.slots is None:
+        ctx.slots = plan_slots(ctx.wh)
+    return ctx.slots
+
+
+def _unchanged(ctx: _Context, raw: _Raw, kind: str) -> FileResult | None:
+    cur = ingest_sql.current_version(ctx.wh, raw.path)
+    if cur and cur[0] == raw.sha256:
+        row = ctx.wh.con.execute(
+            "SELECT lines_total, lines_damaged, experiment_id FROM raw_files WHERE path = ? AND status = 'current'",
+            [raw.path]).fetchone()
+        return FileResult(raw.path, kind, raw.sha256, "unchanged", cur[1], int(row[0]), int(row[1]), row[2])
+    return None
+
+
+def _begin_version(ctx: _Context, raw: _Raw, kind: str, lines_total: int, lines_damaged: int,
+                   experiment_id: str | None = None) -> tuple[str, int]:
+    """Inside a transaction: supersede the old version (if any) and record this one."""
+    outcome = "new_version" if ingest_sql.supersede(ctx.wh, raw.path) else "ingested"
+    version = ingest_sql.next_version(ctx.wh, raw.path)
+    ingest_sql.insert_raw_file(ctx.wh, path=raw.path, sha256=raw.sha256, kind=kind, size=len(raw.data),
+                               lines_total=lines_total, lines_damaged=lines_damaged, version=version,
+                               experiment_id=experiment_id)
+    return outcome, version
+
+
+# -- charger logs -----------------------------------------------------------------------------
+
+def parse_charger(raw: _Raw) -> ChargeLog:
+    if looks_like_logview(decode_text(raw.data[:4096])):
+        return read_logview_csv(raw.data, raw.path)
+    return read_icharger(raw.data, raw.path)
+
+
+def _store_charger(ctx: _Context, raw: _Raw, log: ChargeLog) -> FileResult:
+    done = _unchanged(ctx, raw, "charger")
+    if done:
+        return done
+    with ctx.wh.transaction():
+        outcome, version = _begin_version(ctx, raw, "charger", log.lines_total, log.lines_damaged)
+        ingest_sql.insert_damaged(ctx.wh, raw.sha256, [d[0] for d in log.damaged], [d[1] for d in log.damaged],
+                                  [d[2] for d in log.damaged])
+        ingest_sql.insert_charge(ctx.wh, raw.sha256, raw.path, log.summary())
+    return FileResult(raw.path, "charger", raw.sha256, outcome, version, log.lines_total, log.lines_damaged)
+
+
+def _charger(ctx: _Context, raw: _Raw) -> FileResult:
+    return _unchanged(ctx, raw, "charger") or _store_charger(ctx, raw, parse_charger(raw))
+
+
+# -- pot logs ---------------------------------------------------------------------------------
+
+def _pot(ctx: _Context, raw: _Raw, experiment_id: str | None = None) -> FileResult:
+    done = _unchanged(ctx, raw, "pot")
+    if done:
+        return done
+    pot = read_pot_log(raw.data, raw.path, experiment_id or ctx.experiment_id)
+    exp = pot.header.experiment_id
+    with ctx.wh.transaction():
+        outcome, version = _begin_version(ctx, raw, "pot", pot.lines_total, pot.lines_damaged, exp)
+        ingest_sql.insert_damaged(ctx.wh, raw.sha256, pot.damaged_line_no,
+                                  [REASONS[int(c)] for c in pot.damaged_reason], pot.damaged_excerpt)
+        if not ingest_sql.pot_stored(ctx.wh, raw.sha256):
+            ingest_sql.insert_pot_log(ctx.wh, raw.sha256, raw.path, pot)
+        else:
+            ctx.wh.con.execute("UPDATE pot_logs SET status = 'current' WHERE source_sha256 = ?", [raw.sha256])
+    return FileResult(raw.path, "pot", raw.sha256, outcome, version, pot.lines_total, pot.lines_damaged, exp)
+
+
+# -- passive-draw calibration -----------------------------------------------------------------
+
+def _passive(ctx: _Context, raw: _Raw) -> FileResult:
+    done = _unchanged(ctx, raw, "passive")
+    if done:
+        return done
+    points, lines_total = read_passive(raw.data, raw.path)
+    protocol = _protocol(ctx)
+    base = Path(raw.path).parent
+    logs: list[tuple[_Raw, ChargeLog]] = []
+    points["charger_path"] = None
+    points["charger_sha256"] = None
+    for i, row in points.iterrows():
+        if row["charger_log"]:
+            log_raw = _read(base / row["charger_log"])
+            log = parse_charger(log_raw)
+            charged = log.charge_for_experiment(log_raw.path)
+            if pd.notna(row["charged_mah"]) and abs(row["charged_mah"] - charged) > 1:
+                raise HopstudyError(f"{raw.path}:{row['line_no']}: charged_mah {row['charged_mah']:g} contradicts"
+                                    f" {log_raw.path} ({charged:g} mAh)")
+            points.at[i, "charged_mah"] = charged
+            points.at[i, "charger_path"] = log_raw.path
+            points.at[i, "charger_sha256"] = log_raw.sha256
+            logs.append((log_raw, log))
+    fit = fit_passive(points["duration_min"], points["charged_mah"],
+                      at_duration_min=protocol.experiment.duration_min,
+                      min_points=protocol.passive_draw.min_points,
+                      min_r_squared=protocol.passive_draw.min_r_squared, source=raw.path)
+    for log_raw, log in logs:
+        ctx.done[log_raw.path] = _store_charger(ctx, log_raw, log)
+    with ctx.wh.transaction():
+        outcome, version = _begin_version(ctx, raw, "passive", lines_total, 0)
+        ingest_sql.insert_passive(ctx.wh, raw.sha256, raw.path,
+                                  fit.as_dict() | {"protocol_id": protocol.protocol_id}, points)
+    return FileResult(raw.path, "passive", raw.sha256, outcome, version, lines_total, 0)
+
+
+# -- experiment sheet -------------------------------------------------------------------------
+
+def _close(a: float | None, b: float | None) -> bool:
+    if a is None or b is None or pd.isna(a) or pd.isna(b):
+        return (a is None or pd.isna(a)) and (b is None or pd.isna(b))
+    return abs(float(a) - float(b)) <= 1e-9 * max(1.0, abs(float(a)))
+
+
+def _contradiction(row: pd.Series, slot: pd.Series) -> str | None:
+    for col in ("code", "controller"):
+        value = row[f"sheet_{col}"]
+        if value is not None and pd.notna(value) and str(value) != str(slot[col]):
+            return f"{col} {value} contradicts the plan ({slot[col]})"
+    for col in ("foot_radius_m", "extension_gain", "ad_gain"):
+        value = row[f"sheet_{col}"]
+        if value is None or pd.isna(value):
+            if col == "ad_gain" and row["sheet_controller"] is not None and pd.notna(slot[col]):
+                return f"ad_gain is blank but the plan has {slot[col]:g}"
+            continue
+        if not _close(value, slot[col]):
+            return f"{col} {value:g} contradicts the plan ({slot[col]})"
+    return None
+
+
+def _condition_from_sheet(ctx: _Context, row: pd.Series) -> str | None:
+    code = row["sheet_code"]
+    if code is None or pd.isna(code):
+        return None
+    conditions = ingest_sql.conditions_frame(ctx.wh, _protocol(ctx).protocol_id)
+    hit = conditions[conditions["code"] == code]
+    return None if hit.empty else str(hit["condition_id"].iloc[0])
+
+
+def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
+    done = _unchanged(ctx, raw, "sheet")
+    if done:
+        return done
+    rows, lines_total = read_sheet(raw.data, raw.path)
+    protocol = _protocol(ctx)
+    slots = _slots(ctx)
+    by_id = {r["experiment_id"]: r for _, r in slots.iterrows()} if not slots.empty else {}
+    base = Path(raw.path).parent
+    chargers: dict[str, tuple[_Raw, ChargeLog]] = {}
+    pots: list[tuple[_Raw, str]] = []
+    seen = ingest_sql.runs_so_far(ctx.wh, raw.path)
+    out = []
+    for _, row in rows.iterrows():
+        where = f"{raw.path}:{row['line_no']}"
+        exp = row["experiment_id"]
+        slot = by_id.get(exp)
+        rec = row.to_dict()
+        rec.update(plan_id=None, day=None, slot=None, condition_id=None, charger_path=None,
+                   charger_sha256=None, pot_path=None, pot_sha256=None)
+        if slot is None and not row["unplanned"]:
+            raise HopstudyError(f"{where}: experiment {exp} is not in the plan (mark the run with notes"
+                                " starting 'unplanned:')")
+        clash = _contradiction(row, slot) if slot is not None else None
+        if clash and not row["unplanned"]:
+            raise HopstudyError(f"{where}: {exp}: {clash} (mark the run with notes starting 'unplanned:')")
+        if slot is not None and not clash:
+            rec.update(plan_id=slot["plan_id"], day=int(slot["day"]), slot=int(slot["slot"]),
+                       condition_id=slot["condition_id"])
+        else:
+            rec["condition_id"] = _condition_from_sheet(ctx, row)
+        if row["charger_log"]:
+            log_raw = _read(base / row["charger_log"])
+            if log_raw.path not in chargers:
+                chargers[log_raw.path] = (log_raw, parse_charger(log_raw))
+            charged = chargers[log_raw.path][1].charge_for_experiment(log_raw.path)
+            if row["sheet_charged_mah"] is not None and pd.notna(row["sheet_charged_mah"]) \
+                    and abs(row["sheet_charged_mah"] - charged) > 1:
+                raise HopstudyError(f"{where}: charged_mah {row['sheet_charged_mah']:g} contradicts {log_raw.path}"
+                                    f" ({charged:g} mAh)")
+            rec.update(charger_path=log_raw.path, charger_sha256=log_raw.sha256, sheet_charged_mah=None)
+        if row["pot_log"]:
+            pot_raw = _read(base / row["pot_log"])
+            parse_header(pot_raw.data, pot_raw.path, exp)
+            pots.append((pot_raw, exp))
+            rec.update(pot_path=pot_raw.path, pot_sha256=pot_raw.sha256)
+        seen[exp] = seen.get(exp, 0) + 1
+        rec["run"] = seen[exp]
+        out.append(rec)
+    for log_raw, log in chargers.values():
+        if log_raw.path not in ctx.done:
+            ctx.done[log_raw.path] = _store_charger(ctx, log_raw, log)
+    for pot_raw, exp in pots:
+        if pot_raw.path not in ctx.done:
+            ctx.done[pot_raw.path] = _pot(ctx, pot_raw, exp)
+    frame = pd.DataFrame(out, columns=list(rows.columns) + ["plan_id", "day", "slot", "condition_id", "charger_path",
+                                                            "charger_sha256", "pot_path", "pot_sha256", "run"])
+    frame = frame.loc[:, ~frame.columns.duplicated()]
+    frame["protocol_id"] = protocol.protocol_id
+    frame["conversion_voltage_v"] = protocol.battery.conversion_voltage_v
+    frame["storage_voltage_v"] = protocol.battery.storage_voltage_v
+    frame["end_voltage_tolerance_v"] = protocol.battery.end_voltage_tolerance_v
+    for log_raw, log in chargers.values():
+        v = log.end_voltage_v
+        if v is not None and abs(v - protocol.battery.storage_voltage_v) > protocol.battery.end_voltage_tolerance_v:
+            ctx.warnings.append(f"{log_raw.path}: charge ended at {v:.3f} V, far from the"
+                                f" {protocol.battery.storage_voltage_v} V storage voltage")
+    with ctx.wh.transaction():
+        outcome, version = _begin_version(ctx, raw, "sheet", lines_total, 0)
+        if not frame.empty:
+            ingest_sql.insert_experiments(ctx.wh, raw.sha256, frame)
+    return FileResult(raw.path, "sheet", raw.sha256, outcome, version, lines_total, 0)
+
+
+_HANDLERS = {"charger": _charger, "pot": _pot, "passive": _passive, "sheet": _sheet}
+
+
+def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: str | None = None,
+                 protocol: Protocol | None = None) -> IngestReport:
+    """Ingest raw files (or folders of them); the sheet's charger_log and pot_log are followed."""
+    if kind is not None:
+        check_kind(kind)
+    ctx = _Context(wh, protocol, kind, experiment_id)
+    if str(wh.path) != ":memory:":
+        ingest_sql.set_memory_limit(wh)
+    explicit = {Path(p).resolve() for p in paths if not Path(p).is_dir()}
+    jobs = []
+    for p in _expand([Path(p) for p in paths]):
+        if kind is not None:
+            jobs.append((_ORDER[kind], str(p), p, kind))
+            continue
+        with open(p, "rb") as fh:
+            head = fh.read(8192)
+        try:
+            found = detect_kind(head, p)
+        except HopstudyError:
+            if p.resolve() in explicit:
+                raise
+            ctx.warnings.append(f"{p}: skipped (not a raw file hopstudy knows)")
+            continue
+        jobs.append((_ORDER[found], str(p), p, found))
+    jobs.sort()
+    for _, _, p, k in jobs:
+        raw = _read(p)
+        if raw.path in ctx.done:
+            continue
+        ctx.done[raw.path] = _HANDLERS[k](ctx, raw)
+    pva = plan_vs_actual(wh)
+    missing = tuple(pva.loc[pva["status"] == "missing", "experiment_id"]) if not pva.empty else ()
+    unplanned = tuple(pva.loc[pva["status"] == "unplanned", "experiment_id"]) if not pva.empty else ()
+    return IngestReport(tuple(ctx.done.values()), missing, unplanned, tuple(ctx.warnings))
+
+
+def plan_vs_actual(wh: Warehouse, plan_id: str | None = None) -> pd.DataFrame:
+    """Planned slots against the current runs: ran / missing / unplanned / repeated / reordered."""
+    slots = plan_slots(wh, plan_id)
+    runs = ingest_sql.experiments_current(wh)
+    cols = ["experiment_id", "plan_id", "day", "slot", "condition_id", "runs", "first_date", "status"]
+    out = []
+    if not slots.empty:
+        ran = runs[runs["plan_id"].notna()] if not runs.empty else runs
+        counts = ran.groupby("experiment_id").size().to_dict() if not ran.empty else {}
+        first = ran.groupby("experiment_id")["date"].min().to_dict() if not ran.empty else {}
+        order = {}
+        if not ran.empty:
+            firsts = ran.sort_values(["date", "source_sha256", "line_no"]).drop_duplicates("experiment_id")
+            order = {e: i for i, e in enumerate(firsts["experiment_id"])}
+        for day, group in slots.groupby("day"):
+            done = group[group["experiment_id"].isin(order)]
+            actual = sorted(done["experiment_id"], key=order.get)
+            planned = list(done.sort_values("slot")["experiment_id"])
+            moved = {a for a, b in zip(actual, planned) if a != b}
+            for _, s in group.iterrows():
+                e = s["experiment_id"]
+                n = int(counts.get(e, 0))
+                status = ("missing" if n == 0 else "repeated" if n > 1 else "reordered" if e in moved else "ran")
+                out.append([e, s["plan_id"], int(day), int(s["slot"]), s["condition_id"], n, first.get(e), status])
+    if not runs.empty:
+        extra = runs[runs["plan_id"].isna()]
+        for e, group in extra.groupby("experiment_id", sort=False):
+            out.append([e, None, None, None, group["condition_id"].iloc[0], len(group), group["date"].min(),
+                        "unplanned"])
+    return pd.DataFrame(out, columns=cols)

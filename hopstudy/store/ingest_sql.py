@@ -1,0 +1,227 @@
+"""Storage for ingest: raw file versions, damaged lines, pot samples, charges, passive fits, experiments.
+
+Bulk data goes in through Arrow tables registered with DuckDB (one INSERT ... SELECT per table),
+never row by row. Callers wrap each file in `wh.transaction()` so a file lands whole or not at all.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+
+from hopstudy.store.db import Warehouse
+
+if TYPE_CHECKING:
+    from hopstudy.ingest.stringpot import PotLog
+
+_DERIVED = ("pot_logs", "charges", "passive_fits", "passive_calibrations", "experiments_raw")
+
+
+def set_memory_limit(wh: Warehouse, limit: str = "512MB") -> None:
+    """Keep DuckDB's buffer pool bounded during long ingests."""
+    wh.con.execute(f"SET memory_limit = '{limit}'")
+
+
+def current_version(wh: Warehouse, path: str) -> tuple[str, int] | None:
+    """(sha256, version) of the current version of a path, if any."""
+    row = wh.con.execute(
+        "SELECT sha256, version FROM raw_files WHERE path = ? AND status = 'current'"
+        " ORDER BY version DESC LIMIT 1",
+        [path],
+    ).fetchone()
+    return (row[0], int(row[1])) if row else None
+
+
+def sha_is_current(wh: Warehouse, sha256: str, kind: str) -> str | None:
+    """The path under which these bytes are already current, if any."""
+    row = wh.con.execute(
+        "SELECT path FROM raw_files WHERE sha256 = ? AND kind = ? AND status = 'current' LIMIT 1",
+        [sha256, kind],
+    ).fetchone()
+    return row[0] if row else None
+
+
+def next_version(wh: Warehouse, path: str) -> int:
+    return int(wh.con.execute("SELECT coalesce(max(version), 0) + 1 FROM raw_files WHERE path = ?",
+                              [path]).fetchone()[0])
+
+
+def supersede(wh: Warehouse, path: str) -> list[str]:
+    """Mark the current version of a path superseded and everything derived from it stale."""
+    shas = [r[0] for r in wh.con.execute(
+        "SELECT sha256 FROM raw_files WHERE path = ? AND status = 'current'", [path]).fetchall()]
+    if not shas:
+        return []
+    wh.con.execute("UPDATE raw_files SET status = 'superseded' WHERE path = ? AND status = 'current'", [path])
+    for table in _DERIVED:
+        wh.con.execute(
+            f"UPDATE {table} SET status = 'stale' WHERE source_sha256 IN (SELECT unnest(?::TEXT[]))"
+            " AND status = 'current'",
+            [shas],
+        )
+    return shas
+
+
+def insert_raw_file(wh: Warehouse, *, path: str, sha256: str, kind: str, size: int, lines_total: int,
+                    lines_damaged: int, version: int, experiment_id: str | None = None,
+                    note: str | None = None) -> int:
+    return int(wh.con.execute(
+        "INSERT INTO raw_files (path, sha256, kind, bytes, lines_total, lines_damaged, status, version,"
+        " experiment_id, note) VALUES (?, ?, ?, ?, ?, ?, 'current', ?, ?, ?) RETURNING raw_file_id",
+        [path, sha256, kind, size, lines_total, lines_damaged, version, experiment_id, note],
+    ).fetchone()[0])
+
+
+def insert_damaged(wh: Warehouse, sha256: str, line_no: np.ndarray, reason: list[str] | np.ndarray,
+                   excerpt: list[str]) -> None:
+    """Damaged lines of one file; skipped when that file's lines are already recorded."""
+    if len(line_no) == 0:
+        return
+    if wh.con.execute("SELECT 1 FROM damaged_lines WHERE sha256 = ? LIMIT 1", [sha256]).fetchone():
+        return
+    table = pa.table({
+        "line_no": pa.array(np.asarray(line_no, dtype=np.int64)),
+        "reason": pa.array(list(reason), pa.string()),
+        "excerpt": pa.array(list(excerpt), pa.string()),
+    })
+    wh.con.register("_damaged", table)
+    try:
+        wh.con.execute("INSERT INTO damaged_lines SELECT ?, line_no, reason, excerpt FROM _damaged", [sha256])
+    finally:
+        wh.con.unregister("_damaged")
+
+
+def pot_stored(wh: Warehouse, sha256: str) -> bool:
+    return wh.con.execute("SELECT 1 FROM pot_logs WHERE source_sha256 = ? LIMIT 1", [sha256]).fetchone() is not None
+
+
+def insert_pot_log(wh: Warehouse, sha256: str, path: str, pot: PotLog) -> None:
+    """One pot log: its header row, every sample (Arrow, one INSERT), its gaps."""
+    h = pot.header
+    mode = (pa.array(pot.mode) if pot.mode is not None
+            else pa.nulls(pot.n_samples, pa.int16()))
+    samples = pa.table({
+        "segment": pa.array(pot.segment), "seq": pa.array(pot.seq), "t_ms": pa.array(pot.t_ms),
+        "t_s": pa.array(pot.t_s), "counts": pa.array(pot.counts), "height_m": pa.array(pot.height_m),
+        "com_m": pa.array(pot.com_m), "mode": mode, "line_no": pa.array(pot.line_no),
+    })
+    gaps = pa.table({
+        "segment": pa.array(pot.gap_segment), "t_before_s": pa.array(pot.gap_t_before_s),
+        "t_after_s": pa.array(pot.gap_t_after_s), "missing_packets": pa.array(pot.gap_missing_packets),
+        "damaged_lines": pa.array(pot.gap_damaged_lines),
+    })
+    con = wh.con
+    con.execute(
+        "INSERT INTO pot_logs (source_sha256, path, experiment_id, started, rate_hz, counts_per_m, zero_counts,"
+        " com_offset_m, has_mode, n_samples, n_segments, n_dropped_packets, lines_total, lines_damaged,"
+        " header_lines) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+        [sha256, path, h.experiment_id, h.started, h.rate_hz, h.counts_per_m, h.zero_counts, h.com_offset_m,
+         h.has_mode, pot.n_samples, pot.n_segments, pot.n_dropped_packets, pot.lines_total,
+         pot.lines_damaged, h.header_lines],
+    )
+    con.register("_pot_samples", samples)
+    con.register("_pot_gaps", gaps)
+    try:
+        con.execute(
+            "INSERT INTO pot_samples SELECT ?, ?, segment, seq, t_ms, t_s, counts, height_m, com_m, mode, line_no"
+            " FROM _pot_samples",
+            [sha256, h.experiment_id],
+        )
+        con.execute(
+            "INSERT INTO pot_gaps SELECT ?, segment, t_before_s, t_after_s, missing_packets, damaged_lines"
+            " FROM _pot_gaps",
+            [sha256],
+        )
+    finally:
+        con.unregister("_pot_samples")
+        con.unregister("_pot_gaps")
+
+
+def current_pot_log(wh: Warehouse, path: str) -> dict | None:
+    row = wh.query_df("SELECT * FROM pot_logs WHERE path = ? AND status = 'current' LIMIT 1", [path])
+    return None if row.empty else row.iloc[0].to_dict()
+
+
+def insert_charge(wh: Warehouse, sha256: str, path: str, charge: dict) -> None:
+    """One charger log's summary (the per-second records are not kept: the raw file is the evidence)."""
+    if wh.con.execute("SELECT 1 FROM charges WHERE source_sha256 = ? AND path = ? AND status = 'current'",
+                      [sha256, path]).fetchone():
+        return
+    cols = ["format", "model", "channel", "cell_slots", "n_records", "n_runs", "n_charge_phases",
+            "charge_start_mah", "charge_end_mah", "charged_mah", "end_voltage_v", "charge_status"]
+    wh.con.execute(
+        f"INSERT INTO charges (source_sha256, path, {', '.join(cols)}) VALUES ({', '.join('?' * (len(cols) + 2))})",
+        [sha256, path] + [charge[c] for c in cols],
+    )
+
+
+def insert_passive(wh: Warehouse, sha256: str, path: str, fit: dict, points: pd.DataFrame) -> int:
+    cols = ["a_mah", "b_mah_per_min", "r_squared", "se_a", "se_b", "n", "duration_min", "predicted_mah",
+            "pi_low", "pi_high", "protocol_id"]
+    fit_id = int(wh.con.execute(
+        f"INSERT INTO passive_fits (source_sha256, path, {', '.join(cols)})"
+        f" VALUES ({', '.join('?' * (len(cols) + 2))}) RETURNING fit_id",
+        [sha256, path] + [fit[c] for c in cols],
+    ).fetchone()[0])
+    frame = points[["line_no", "date", "duration_min", "charged_mah", "charger_path", "charger_sha256", "notes"]]
+    wh.con.register("_points", frame)
+    try:
+        wh.con.execute(
+            "INSERT INTO passive_calibrations SELECT ?, line_no, CAST(date AS DATE), duration_min, charged_mah,"
+            " charger_path, charger_sha256, notes, 'current' FROM _points",
+            [sha256],
+        )
+    finally:
+        wh.con.unregister("_points")
+    return fit_id
+
+
+_EXPERIMENT_COLS = [
+    "line_no", "experiment_id", "run", "date", "starts", "jumps", "duration_min", "sheet_charged_mah",
+    "charger_path", "charger_sha256", "pot_path", "pot_sha256", "rail_ok", "oiled", "notes", "unplanned",
+    "plan_id", "day", "slot", "condition_id", "protocol_id", "conversion_voltage_v", "storage_voltage_v",
+    "end_voltage_tolerance_v",
+]
+
+
+def insert_experiments(wh: Warehouse, sha256: str, rows: pd.DataFrame) -> None:
+    frame = rows[_EXPERIMENT_COLS].copy()
+    wh.con.register("_experiments", frame)
+    try:
+        wh.con.execute(
+            f"INSERT INTO experiments_raw (source_sha256, {', '.join(_EXPERIMENT_COLS)})"
+            f" SELECT ?, {', '.join(_EXPERIMENT_COLS)} FROM _experiments",
+            [sha256],
+        )
+    finally:
+        wh.con.unregister("_experiments")
+
+
+def runs_so_far(wh: Warehouse, exclude_path: str) -> dict[str, int]:
+    """Runs per experiment id in the current sheets other than this path (to number repeats)."""
+    rows = wh.con.execute(
+        "SELECT e.experiment_id, count(*) FROM experiments_raw e JOIN raw_files r"
+        " ON r.sha256 = e.source_sha256 AND r.status = 'current' AND r.kind = 'sheet'"
+        " WHERE e.status = 'current' AND r.path <> ? GROUP BY 1",
+        [exclude_path],
+    ).fetchall()
+    return {r[0]: int(r[1]) for r in rows}
+
+
+def conditions_frame(wh: Warehouse, protocol_id: str | None = None) -> pd.DataFrame:
+    if protocol_id is None:
+        return wh.query_df("SELECT * FROM conditions")
+    return wh.query_df("SELECT * FROM conditions WHERE protocol_id = ?", [protocol_id])
+
+
+def experiments_current(wh: Warehouse) -> pd.DataFrame:
+    return wh.query_df("SELECT * FROM experiments_raw WHERE status = 'current' ORDER BY date, source_sha256, line_no")
+
+
+def raw_file_versions(wh: Warehouse, path: str | None = None) -> pd.DataFrame:
+    if path is None:
+        return wh.query_df("SELECT * FROM raw_files ORDER BY raw_file_id")
+    return wh.query_df("SELECT * FROM raw_files WHERE path = ? ORDER BY version", [path])
