@@ -12,7 +12,7 @@ import math
 import uuid
 from collections.abc import Iterable
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +39,7 @@ _RANGES = {
     "v0_m_per_s": (-20.0, 0.0, False),
     "dt_s": (0.0, kernel.TICK_S, False),
 }
+DASK_CONNECT_TIMEOUT_S = 10.0
 FIGURE2_AD_KG_PER_S = tuple(float(v) for v in np.arange(0.0, 961.0, 40.0))
 FIGURE2_FEET_M = (0.038, 0.051)
 FIGURE2_STIFFNESS_N_PER_M = (835.36, 1091.36)
@@ -96,7 +97,8 @@ def validate_grid(grid: pd.DataFrame, source: str = "grid", first_line: int = 2)
 
 
 def read_grid(path: str | Path) -> pd.DataFrame:
-    """Read a sweep grid CSV as text cells (validated by run_sweep / validate_grid, which name the line)."""
+    """Read and validate a sweep grid CSV (errors name the file, line and column). The simulator's
+    columns come back as floats (empty cells NaN), any other column as text."""
     path = Path(path)
     try:
         grid = pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True)
@@ -106,6 +108,9 @@ def read_grid(path: str | Path) -> pd.DataFrame:
         raise HopstudyError(f"{path}: not a readable CSV grid: {str(exc).splitlines()[0]}") from None
     grid.columns = [c.strip() for c in grid.columns]
     validate_grid(grid, source=str(path))
+    for column in (*REQUIRED_COLUMNS, *OPTIONAL_DEFAULTS):
+        if column in grid.columns:
+            grid[column] = pd.to_numeric(grid[column].str.strip().replace("", None), errors="coerce").astype(float)
     grid.attrs["source"] = str(path)
     return grid
 
@@ -161,7 +166,7 @@ def _run_dask(params: np.ndarray, published: bool, address: str, progress: bool)
     from dask.distributed import Client, as_completed
 
     try:
-        client = Client(address, timeout="10s")
+        client = Client(address, timeout=f"{DASK_CONNECT_TIMEOUT_S}s")
     except (OSError, TimeoutError, ValueError) as exc:
         raise HopstudyError(f"dask scheduler {address}: cannot connect: {exc}") from None
     try:
@@ -227,7 +232,7 @@ class SweepRun:
 
 
 def new_run_id(kind: str = "sweep") -> str:
-    return f"{kind}-{datetime.now(timezone.utc):%Y%m%dT%H%M%SZ}-{uuid.uuid4().hex[:8]}"
+    return f"{kind}-{datetime.now(UTC):%Y%m%dT%H%M%SZ}-{uuid.uuid4().hex[:8]}"
 
 
 def resolve_grid(grid: str | Path) -> tuple[pd.DataFrame, str]:

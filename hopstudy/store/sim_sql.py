@@ -61,7 +61,7 @@ def save_predictions(wh, df: pd.DataFrame, run_id: str, sweep_name: str, mode: s
     frame = _frame(df, run_id, sweep_name, mode)
     columns = ", ".join(_COLUMNS)
     with wh.transaction() as con:
-        exists = con.execute("SELECT count(*) FROM predictions WHERE run_id = ?", [run_id]).fetchone()[0]
+        exists = con.execute("SELECT count(*) FROM predictions WHERE run_id = ?", [run_id]).fetchall()[0][0]
         if exists:
             raise HopstudyError(f"predictions: run {run_id} is already stored")
         con.register("_hopstudy_predictions", frame)
@@ -85,11 +85,11 @@ def load_predictions(wh, run_id: str | None = None, sweep_name: str | None = Non
     if latest:
         newest = wh.con.execute(
             f"SELECT run_id FROM predictions {clause} GROUP BY run_id ORDER BY max(created_at) DESC, run_id DESC "
-            "LIMIT 1", params).fetchone()
-        if newest is None:
+            "LIMIT 1", params).fetchall()
+        if not newest:
             return wh.con.execute("SELECT * FROM predictions WHERE false").df()
         clause = f"{clause} AND run_id = ?" if clause else "WHERE run_id = ?"
-        params.append(newest[0])
+        params.append(newest[0][0])
     return wh.con.execute(f"SELECT * FROM predictions {clause} ORDER BY run_id, point_index", params).df()
 
 
@@ -103,7 +103,7 @@ def save_calibration(wh, run_id: str, offsets: dict[float, float]) -> int:
                 raise HopstudyError(f"calibration offset for {stiffness} N/m is not a finite number")
             before = con.execute(
                 "SELECT count(*) FROM predictions WHERE run_id = ? AND abs(extension_stiffness_n_per_m - ?) < 1e-6",
-                [run_id, float(stiffness)]).fetchone()[0]
+                [run_id, float(stiffness)]).fetchall()[0][0]
             con.execute(
                 "UPDATE predictions SET calibration_offset_j = ?, calibrated_joules = joules + ? "
                 "WHERE run_id = ? AND abs(extension_stiffness_n_per_m - ?) < 1e-6",
