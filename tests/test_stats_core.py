@@ -70,6 +70,7 @@ def test_anova_matches_hand_loop_and_scipy():
     assert res.group_n == (8, 11, 9, 14)
     assert res.group_means == pytest.approx([float(np.mean(g)) for g in groups], rel=1e-14)
     assert res.group_sds == pytest.approx([float(np.std(g, ddof=1)) for g in groups], rel=1e-12)
+    assert res.group_ses == pytest.approx([float(stats.sem(g)) for g in groups], rel=1e-12)
     assert res.note == "" and not nan_fields(res)
 
 

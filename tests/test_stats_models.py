@@ -74,6 +74,7 @@ def test_whole_design_anova_balanced_matches_hand_sums():
                                                                         rel=1e-9)
     assert table.loc["controller", "p_value"] < 1e-10
     assert (table["n_obs"] == len(df)).all() and (table["note"].iloc[:-1] == "").all()
+    assert (table["anova_type"] == 2).all() and (table["response"] == "joules_per_jump").all()
     # balanced: type III equals type II
     typ3 = whole_design_anova(df, typ=3).set_index("term")
     np.testing.assert_allclose(typ3.loc[list(ss), "sum_sq"], table.loc[list(ss), "sum_sq"], rtol=1e-8)
@@ -105,7 +106,8 @@ def test_whole_design_anova_type2_unbalanced_matches_nested_fits():
     f, k, c = FACTORS
     foot_ss = _rss(df, [(k,), (c,), (k, c)]) - _rss(df, [(f,), (k,), (c,), (k, c)])
     assert table.loc[f, "sum_sq"] == pytest.approx(foot_ss, rel=1e-9)
-    fc_ss = _rss(df, [(f,), (k,), (c,), (f, k), (k, c)]) - _rss(df, [(f,), (k,), (c,), (f, k), (k, c), (f, c)])
+    without = [(f,), (k,), (c,), (f, k), (k, c)]
+    fc_ss = _rss(df, without) - _rss(df, [*without, (f, c)])
     assert table.loc[f"{f}:{c}", "sum_sq"] == pytest.approx(fc_ss, rel=1e-9)
     two_way = [(f,), (k,), (c,), (f, k), (f, c), (k, c)]
     three_ss = _rss(df, two_way) - _rss(df, [*two_way, (f, k, c)])
@@ -136,7 +138,8 @@ def _moments(df: pd.DataFrame) -> tuple[float, float, int]:
     resid = df["joules_per_jump"] - cells - day_means + grand
     n_days, per_day = df["date"].nunique(), len(df) // df["date"].nunique()
     ms_e = float((resid**2).sum()) / (len(df) - 8 - (n_days - 1))
-    ms_day = per_day * float(((df.groupby("date")["joules_per_jump"].mean() - grand) ** 2).sum()) / (n_days - 1)
+    day_dev = df.groupby("date")["joules_per_jump"].mean() - grand
+    ms_day = per_day * float((day_dev**2).sum()) / (n_days - 1)
     return (ms_day - ms_e) / per_day, ms_e, per_day
 
 
@@ -172,12 +175,15 @@ def test_mixed_model_zero_day_variance_is_flagged_as_boundary():
     assert "boundary" in res.note and "OLS" in res.note
     assert res.max_abs_diff_vs_ols < 1e-6
     assert res.lrt_statistic == pytest.approx(0.0, abs=1e-6) and res.lrt_pvalue > 0.4
+    rows = res.to_frame()
+    assert len(rows) == 8 and rows["boundary"].all() and rows["warnings"].str.contains("boundary").all()
 
 
 def test_mixed_model_needs_two_days():
     df = design(n_days=1, reps=3, day_sd=0.0, resid_sd=0.3, seed=6)
     res = mixed_model_day(df)
     assert "at least 2 days" in res.note and res.fixed_effects.empty and not res.ok
+    assert res.to_frame()["note"].tolist() == [res.note]
     assert math.isnan(res.day_variance)
 
 
@@ -192,7 +198,8 @@ def test_power_analysis_equal_sds_matches_statsmodels():
         assert row.n_ce == row.n_ad == math.ceil(n_sm)
         assert row.effect_size_d == pytest.approx(d)
         assert row.achieved_power >= 0.8
-        assert row.achieved_power == pytest.approx(TTestIndPower().power(d, row.n_ce, 0.05, ratio=1.0), rel=1e-8)
+        sm_power = TTestIndPower().power(d, row.n_ce, 0.05, ratio=1.0)
+        assert row.achieved_power == pytest.approx(sm_power, rel=1e-8)
         below = achieved_power(row.n_ce - 1, row.n_ad - 1, 1.2, 1.2, 20.0, row.savings_frac)
         assert below.power < 0.8
         assert row.note == ""

@@ -127,6 +127,7 @@ class AnovaResult(_Row):
     group_n: tuple[int, ...]
     group_means: tuple[float, ...]
     group_sds: tuple[float, ...]
+    group_ses: tuple[float, ...]
     nan_dropped: int
     note: str
 
@@ -171,6 +172,7 @@ def anova_oneway(groups: Sequence[Any] | Mapping[Any, Any], confidence: float = 
     sums = [_summary(a) for a in shifted]
     means = tuple(s.mean + shift for s in sums)
     sds = tuple(s.sd for s in sums)
+    ses = tuple(s.se for s in sums)
 
     def degenerate(why: str, **known: float) -> AnovaResult:
         values = dict.fromkeys(
@@ -178,7 +180,7 @@ def anova_oneway(groups: Sequence[Any] | Mapping[Any, Any], confidence: float = 
              "eta_squared", "omega_squared", "omega_squared_ci_low", "omega_squared_ci_high"), NAN)
         values.update(known)
         return AnovaResult(df_between=df_b, df_within=df_w, confidence=confidence, n_total=n_total,
-                           k_groups=k, group_n=sizes, group_means=means, group_sds=sds,
+                           k_groups=k, group_n=sizes, group_means=means, group_sds=sds, group_ses=ses,
                            nan_dropped=dropped, note=_join(why, _dropped_note(dropped)), **values)
 
     if k < 2:
@@ -192,7 +194,8 @@ def anova_oneway(groups: Sequence[Any] | Mapping[Any, Any], confidence: float = 
     all_shifted = np.concatenate(shifted)
     grand = _mean(all_shifted)
     dev = [s.mean - grand for s in sums]
-    ss_b = math.fsum(n * d * d for n, d in zip(sizes, dev)) - math.fsum(n * d for n, d in zip(sizes, dev)) ** 2 / n_total
+    weighted = math.fsum(n * d for n, d in zip(sizes, dev))
+    ss_b = math.fsum(n * d * d for n, d in zip(sizes, dev)) - weighted**2 / n_total
     ss_b = max(ss_b, 0.0)
     ss_w = math.fsum(_centred_ss(a, s.mean) for a, s in zip(shifted, sums) if a.size > 1)
     ss_w = max(ss_w, 0.0)
@@ -217,7 +220,7 @@ def anova_oneway(groups: Sequence[Any] | Mapping[Any, Any], confidence: float = 
         eta_squared=r2, omega_squared=omega,
         omega_squared_ci_low=lam_lo / (lam_lo + n_total), omega_squared_ci_high=lam_hi / (lam_hi + n_total),
         confidence=confidence, n_total=n_total, k_groups=k, group_n=sizes, group_means=means,
-        group_sds=sds, nan_dropped=dropped, note=_join(note, _dropped_note(dropped)))
+        group_sds=sds, group_ses=ses, nan_dropped=dropped, note=_join(note, _dropped_note(dropped)))
 
 
 def _dropped_note(dropped: int) -> str:

@@ -63,8 +63,8 @@ def whole_design_anova(df: pd.DataFrame, response: str = "joules_per_jump",
     categorical factors (type III uses sum-to-zero contrasts, as it must).
 
     One row per term plus 'Residual': term, sum_sq, df, F, p_value, partial_eta_squared
-    (SS_term / (SS_term + SS_residual)), n_obs, note. The note names empty cells, a rank-deficient
-    design, dropped rows or single-level factors."""
+    (SS_term / (SS_term + SS_residual)), n_obs, anova_type, response, note. The note names empty
+    cells, a rank-deficient design, dropped rows or single-level factors."""
     import statsmodels.formula.api as smf
     from statsmodels.stats.anova import anova_lm
     from statsmodels.tools import sm_exceptions
@@ -74,11 +74,13 @@ def whole_design_anova(df: pd.DataFrame, response: str = "joules_per_jump",
     data, dropped = _design_frame(df, response, factors)
     used, note_single = _usable_factors(data, factors)
     notes = [note_single, f"{dropped} row(s) without a response dropped" if dropped else ""]
-    columns = ["term", "sum_sq", "df", "F", "p_value", "partial_eta_squared", "n_obs", "note"]
+    columns = ["term", "sum_sq", "df", "F", "p_value", "partial_eta_squared", "n_obs", "anova_type",
+               "response", "note"]
     if not used:
         why = "; ".join(n for n in notes + ["no factor has two levels; nothing to test"] if n)
         return pd.DataFrame([{"term": "Residual", "sum_sq": NAN, "df": NAN, "F": NAN, "p_value": NAN,
-                              "partial_eta_squared": NAN, "n_obs": len(data), "note": why}], columns=columns)
+                              "partial_eta_squared": NAN, "n_obs": len(data), "anova_type": typ,
+                              "response": response, "note": why}], columns=columns)
     cells = data.groupby(list(used), observed=True).size()
     n_cells = math.prod(data[f].nunique() for f in used)
     if len(cells) < n_cells:
@@ -109,7 +111,8 @@ def whole_design_anova(df: pd.DataFrame, response: str = "joules_per_jump",
             "F": NAN if is_resid else float(rec["F"]),
             "p_value": NAN if is_resid else float(rec["PR(>F)"]),
             "partial_eta_squared": NAN if is_resid or ss + ss_resid == 0 else ss / (ss + ss_resid),
-            "n_obs": len(data), "note": note or ("residual row: no test" if is_resid else ""),
+            "n_obs": len(data), "anova_type": typ, "response": response,
+            "note": note or ("residual row: no test" if is_resid else ""),
         })
     return pd.DataFrame(rows, columns=columns)
 
@@ -144,6 +147,17 @@ class MixedModelResult(_Row):
     @property
     def ok(self) -> bool:
         return not self.fixed_effects.empty
+
+    def to_frame(self) -> pd.DataFrame:
+        """One row per fixed effect with the model-level figures repeated on each (warnings joined by
+        '; '); a single row with term None when the fit failed, so the note is never lost."""
+        frame = self.fixed_effects.copy() if self.ok else pd.DataFrame({"term": [None]})
+        for name in ("day_variance", "residual_variance", "day_share", "n_obs", "n_days", "converged",
+                     "boundary", "lrt_statistic", "lrt_pvalue", "max_abs_diff_vs_ols", "formula"):
+            frame[name] = getattr(self, name)
+        frame["warnings"] = "; ".join(self.warnings)
+        frame["note"] = self.note
+        return frame
 
 
 def mixed_model_day(df: pd.DataFrame, response: str = "joules_per_jump", day: str = "date",
