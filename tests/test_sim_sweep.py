@@ -195,3 +195,19 @@ def test_named_grid_and_bad_mode(tmp_path):
         run_sweep(figure2_grid().head(1), mode="fast", progress=False)
     with pytest.raises(HopstudyError, match="no such grid file"):
         sweep_file(tmp_path / "figure3.csv")
+
+
+def test_figure2_summary_finds_saving_elbow_and_low_jumps():
+    from hopstudy.sim.sweep import figure2_summary
+
+    results = pd.DataFrame({
+        "foot_radius_m": 0.038, "extension_stiffness_n_per_m": 835.36,
+        "ad_coefficient_kg_per_s": [np.nan, 100, 200, 300, 400],
+        "joules": [40.0, 34.0, 31.0, 30.0, 10.0], "apex_m": [0.40, 0.40, 0.39, 0.39, 0.25],
+        "status": ["ok"] * 5,
+    })
+    row = figure2_summary(results).iloc[0]
+    assert row["ce_joules"] == 40.0 and row["min_joules"] == 30.0 and row["ad_at_min_kg_per_s"] == 300
+    assert row["saving_pct"] == pytest.approx(25.0)
+    assert row["elbow_ad_kg_per_s"] == 200  # 9 of the 10 J saved
+    assert row["apex_drop_ad_kg_per_s"] == 400  # the cheap 400 kg/s jump is 15 cm lower: left out

@@ -338,3 +338,39 @@ def apply_calibration(pred: pd.DataFrame, offsets: dict[float, float]) -> pd.Dat
     out["calibration_offset_j"] = offset
     out["calibrated_joules"] = out["joules"].astype(float) + offset
     return out
+
+
+def figure2_summary(results: pd.DataFrame, elbow_fraction: float = 0.9, apex_drop_m: float = 0.02) -> pd.DataFrame:
+    """One row per Figure 2 curve (kg_scale, bg_scale, extension stiffness, foot): CE joules and apex,
+    the cheapest comparable AD point and its saving, the elbow (smallest AD coefficient reaching
+    `elbow_fraction` of that saving), and `apex_drop_ad_kg_per_s`, the first AD coefficient whose jump
+    is more than `apex_drop_m` lower than the CE jump (there the damping term trips the liftoff test
+    early; such jumps are cheap because they are low, so they are left out of the saving). Only `ok`
+    points count."""
+    ok = results[results["status"] == "ok"].copy()
+    ok["ad"] = pd.to_numeric(ok["ad_coefficient_kg_per_s"], errors="coerce").fillna(0.0)
+    for column in ("kg_scale", "bg_scale"):
+        ok[column] = pd.to_numeric(ok[column], errors="coerce").fillna(1.0) if column in ok else 1.0
+    rows = []
+    keys = ["kg_scale", "bg_scale", "extension_stiffness_n_per_m", "foot_radius_m"]
+    for key, curve in ok.groupby(keys, sort=True):
+        curve = curve.sort_values("ad")
+        ce = curve[curve["ad"] == 0]
+        ad = curve[curve["ad"] > 0]
+        if ce.empty or ad.empty:
+            continue
+        ce_j = float(ce["joules"].iloc[0])
+        ce_apex = float(ce["apex_m"].iloc[0])
+        low = ad[ad["apex_m"] < ce_apex - apex_drop_m]
+        comparable = ad[ad["apex_m"] >= ce_apex - apex_drop_m]
+        row = dict(zip(keys, key, strict=True), ce_joules=ce_j, ce_apex_m=ce_apex,
+                   apex_drop_ad_kg_per_s=float(low["ad"].iloc[0]) if len(low) else math.nan)
+        if len(comparable):
+            best = comparable.loc[comparable["joules"].idxmin()]
+            saving = ce_j - float(best["joules"])
+            reached = comparable[ce_j - comparable["joules"] >= elbow_fraction * saving]
+            row.update(min_joules=float(best["joules"]), ad_at_min_kg_per_s=float(best["ad"]),
+                       saving_pct=100.0 * saving / ce_j,
+                       elbow_ad_kg_per_s=float(reached["ad"].iloc[0]) if saving > 0 else math.nan)
+        rows.append(row)
+    return pd.DataFrame(rows)
