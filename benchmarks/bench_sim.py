@@ -17,11 +17,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-import numba  # noqa: E402
-import sim_oracle  # noqa: E402
+import numba
+import sim_oracle
 
-from hopstudy.sim.model import SimPoint, simulate_jump  # noqa: E402
-from hopstudy.sim.sweep import figure2_grid, protocol_grid, run_sweep  # noqa: E402
+from hopstudy.sim.model import SimPoint, simulate_jump
+from hopstudy.sim.sweep import figure2_grid, protocol_grid, run_sweep
 
 
 def timed(fn, repeat: int = 1) -> float:
