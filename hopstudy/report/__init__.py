@@ -1,0 +1,113 @@
+"""The report stage: one self-contained HTML file (figures as inline SVG, CSS inline) and a PDF of the
+same HTML rendered by WeasyPrint, built from whatever the warehouse holds.
+
+What has not been computed (no predictions, analysis stale or never run, no jumps reviewed) is said
+plainly in the report instead of failing the build.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from importlib import resources
+from pathlib import Path
+
+import jinja2
+
+from hopstudy.errors import HopstudyError
+from hopstudy.report.content import collect
+
+FORMATS = ("html", "pdf")
+
+
+@dataclass(frozen=True)
+class ReportPaths:
+    """What `build_report` wrote: the files, the section headings both carry, timings, caveats."""
+
+    html: Path | None
+    pdf: Path | None
+    sections: tuple[str, ...]
+    html_s: float
+    pdf_s: float
+    caveats: tuple[str, ...] = field(default=())
+
+    @property
+    def paths(self) -> tuple[Path, ...]:
+        return tuple(p for p in (self.html, self.pdf) if p is not None)
+
+
+def _environment() -> jinja2.Environment:
+    return jinja2.Environment(
+        loader=jinja2.PackageLoader("hopstudy.report", "templates"),
+        autoescape=jinja2.select_autoescape(["html", "j2"]),
+        trim_blocks=True,
+        lstrip_blocks=True,
+        undefined=jinja2.StrictUndefined,
+    )
+
+
+def render_html(ctx: dict) -> str:
+    """The report's HTML for a collected context (see `content.collect`)."""
+    css = resources.files("hopstudy.report").joinpath("templates", "report.css").read_text(encoding="utf-8")
+    return _environment().get_template("report.html.j2").render(css=css, **ctx)
+
+
+def _parse_formats(formats: Sequence[str] | str) -> tuple[str, ...]:
+    if isinstance(formats, str):
+        formats = [f for f in formats.split(",")]
+    chosen = tuple(dict.fromkeys(f.strip().lower() for f in formats if f.strip()))
+    bad = [f for f in chosen if f not in FORMATS]
+    if bad or not chosen:
+        raise HopstudyError(f"report: --format takes html and/or pdf (comma separated), not {','.join(bad) or 'nothing'}")
+    return chosen
+
+
+def write_pdf(html: str, path: Path, base_url: str | None = None) -> Path:
+    """Render the report HTML to PDF with WeasyPrint (no network: only inline resources are used)."""
+    import logging
+
+    from weasyprint import HTML
+
+    logging.getLogger("weasyprint").setLevel(logging.ERROR)
+    logging.getLogger("fontTools").setLevel(logging.ERROR)
+
+    def no_fetch(url: str, *args, **kwargs):
+        raise HopstudyError(f"report: refusing to fetch {url} (the report must be self-contained)")
+
+    HTML(string=html, base_url=base_url, url_fetcher=no_fetch).write_pdf(str(path))
+    return path
+
+
+def build_report(wh, formats: Sequence[str] | str = ("html", "pdf"), out_dir: str | Path = "reports",
+                 stem: str | None = None, now: datetime | None = None) -> ReportPaths:
+    """Collect the study from `wh` and write `<stem>.html` and/or `<stem>.pdf` into `out_dir`
+    (stem default: `report-<study name>`). Returns the paths, the section headings and timings."""
+    chosen = _parse_formats(formats)
+    t0 = time.perf_counter()
+    now = now or datetime.now(UTC)
+    ctx = collect(wh, now=now)
+    html = render_html(ctx)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = stem or f"report-{ctx['study_slug']}"
+    html_path = None
+    if "html" in chosen:
+        html_path = out / f"{stem}.html"
+        tmp = html_path.with_suffix(".html.tmp")
+        tmp.write_text(html, encoding="utf-8")
+        tmp.replace(html_path)
+    t1 = time.perf_counter()
+    pdf_path = None
+    if "pdf" in chosen:
+        pdf_path = out / f"{stem}.pdf"
+        tmp = pdf_path.with_suffix(".pdf.tmp")
+        write_pdf(html, tmp)
+        tmp.replace(pdf_path)
+    t2 = time.perf_counter()
+    return ReportPaths(html=html_path, pdf=pdf_path, sections=tuple(s["title"] for s in ctx["sections"]),
+                       html_s=t1 - t0, pdf_s=t2 - t1, caveats=tuple(ctx["caveats"]))
+
+
+__all__ = ["ReportPaths", "build_report", "render_html", "write_pdf"]

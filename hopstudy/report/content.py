@@ -1,0 +1,657 @@
+"""Everything the report shows, gathered from the warehouse into one template context.
+
+Each section is built from what exists; a missing stage becomes a plain sentence ("no predictions
+stored: run `hopstudy predict PROTOCOL`") and a caveat at the top of the report.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from datetime import datetime
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from hopstudy import __version__
+from hopstudy.errors import HopstudyError
+from hopstudy.report import figures
+from hopstudy.report.tables import (
+    AD,
+    DASH,
+    F1,
+    F2,
+    F3,
+    FOOT,
+    MM,
+    I,
+    K,
+    P,
+    T,
+    Table,
+    build_table,
+    finite,
+    fmt_ci,
+    sort_design,
+)
+from hopstudy.store import report_sql
+
+SECTIONS = (
+    ("study", "Study and protocol"),
+    ("plan", "Plan versus what ran"),
+    ("quality", "Data quality"),
+    ("energy", "Energy per jump"),
+    ("savings", "Savings and power"),
+    ("foot", "Foot size and stiffness"),
+    ("heights", "Jump heights"),
+    ("models", "Whole-design and mixed models"),
+    ("predictions", "Predictions beside measurements"),
+    ("calibration", "Passive-draw calibration"),
+    ("provenance", "Provenance"),
+)
+
+ANALYSIS_TABLES = ("table1_anova", "table2_pooled", "table3_pairwise", "table4_savings", "table5_foot_size",
+                   "heights_vs_ce", "pooled_by_stiffness", "savings_by_ad", "several_starts", "accepted_jump_counts",
+                   "predictions_vs_results", "whole_design_anova", "mixed_model", "power_analysis", "analysis_runs")
+
+NOT_ANALYSED = "Not computed: run `hopstudy analyze`."
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-") or "study"
+
+
+def _analysis_state(wh) -> tuple[bool | None, str]:
+    """(stale?, sentence); None when the analysis stage is not available or never ran."""
+    try:
+        from hopstudy.analysis import analysis_is_stale
+    except ImportError:
+        return None, "The analysis stage is not installed in this hopstudy; the statistics sections are empty."
+    from hopstudy.store import stats_sql
+
+    stale = bool(analysis_is_stale(wh))
+
+    if stats_sql.last_analysis_run(wh) is None:
+        return None, "The statistics have not been computed: run `hopstudy analyze`."
+    if stale:
+        return True, ("The analysis is stale: data changed after the last `hopstudy analyze`. "
+                      "Tables below are from that last run; run `hopstudy analyze` and rebuild the report.")
+    return False, ""
+
+
+def _ad_or_zero(df: pd.DataFrame) -> pd.Series:
+    return pd.to_numeric(df["ad_coefficient_kg_per_s"], errors="coerce").fillna(0.0)
+
+
+def _protocol_section(wh, proto: dict | None, plan: dict | None) -> dict:
+    if proto is None:
+        return {"present": False}
+    content = json.loads(proto["content_json"])
+    battery = content.get("battery", {})
+    exp = content.get("experiment", {})
+    factors = content.get("factors", {})
+    conv = content.get("conversions", {})
+    conds = report_sql.conditions(wh, proto["protocol_id"])
+    table = build_table(
+        "conditions", "Conditions", conds,
+        [("code", "code", T), ("foot_radius_m", "foot radius", FOOT), ("extension_gain", "extension gain", T),
+         ("extension_stiffness_n_per_m", "k extension (N/m)", F2), ("controller", "controller", T),
+         ("ad_gain", "AD gain", T), ("ad_coefficient_kg_per_s", "d_AD (kg/s)", F2)],
+        caption="Every condition of the design with the stiffness and damping converted by the protocol's fits.")
+    return {
+        "present": True,
+        "protocol_id": proto["protocol_id"],
+        "sha256": proto["sha256"],
+        "title": proto.get("title") or content.get("study", {}).get("title", ""),
+        "reference": content.get("study", {}).get("reference", ""),
+        "source_path": proto.get("source_path") or "",
+        "conversion_voltage_v": battery.get("conversion_voltage_v"),
+        "storage_voltage_v": battery.get("storage_voltage_v"),
+        "cells": battery.get("cells"),
+        "chemistry": battery.get("chemistry"),
+        "jumps": exp.get("jumps"),
+        "duration_min": exp.get("duration_min"),
+        "start_mark_m": exp.get("start_mark_m"),
+        "feet": ", ".join(f"{float(f) * 1000:g} mm" for f in factors.get("foot_radius_m", [])),
+        "ext_gains": ", ".join(f"{g:g}" for g in factors.get("extension_gains", [])),
+        "ad_gains": ", ".join(f"{g:g}" for g in factors.get("ad_gains", [])),
+        "stiffness_fit": f"k = {conv.get('stiffness', {}).get('slope_n_per_m', 0):g} g_k + "
+                         f"{conv.get('stiffness', {}).get('intercept_n_per_m', 0):g} N/m",
+        "damping_fit": f"d = {conv.get('damping', {}).get('slope_kg_per_s', 0):g} g_d + "
+                       f"{conv.get('damping', {}).get('intercept_kg_per_s', 0):g} kg/s",
+        "alpha": content.get("analysis", {}).get("alpha", 0.05),
+        "planned": content.get("analysis", {}).get("planned", []),
+        "min_per_condition": content.get("schedule", {}).get("min_experiments_per_condition"),
+        "bed": content.get("bed", {}),
+        "robot": content.get("robot", {}),
+        "n_conditions": len(conds),
+        "conditions_table": table,
+        "plan": plan,
+    }
+
+
+def _plan_section(wh, plan: dict | None) -> dict:
+    if plan is None:
+        return {"present": False, "text": "No plan is stored: run `hopstudy plan PROTOCOL ...`."}
+    try:
+        from hopstudy.ingest.stage import plan_vs_actual
+
+        pva = plan_vs_actual(wh, plan["plan_id"])
+    except ImportError:
+        pva = None
+    if pva is None or pva.empty or not (pva["runs"] > 0).any():
+        return {"present": True, "plan": plan, "counts": [], "text": "Nothing has been ingested against the plan yet.",
+                "deviations": build_table("deviations", "Deviations", None, [], missing="No runs recorded yet.")}
+    counts = pva["status"].value_counts()
+    order = ["ran", "reordered", "repeated", "missing", "unplanned"]
+    count_rows = [(s, int(counts.get(s, 0))) for s in order if s in counts.index or s in ("ran", "missing")]
+    dev = pva[pva["status"] != "ran"].copy()
+    dev = dev.sort_values(["status", "day", "slot"], na_position="last")
+    table = build_table(
+        "deviations", "Deviations from the plan", dev,
+        [("experiment_id", "experiment", T), ("status", "status", T), ("day", "planned day", I),
+         ("slot", "slot", I), ("condition_id", "condition", T), ("runs", "runs", I), ("first_date", "first run", T)],
+        caption="Every planned slot that did not run exactly as planned, and every unplanned run.",
+        missing="None: every planned experiment ran once, in its planned order.", limit=60)
+    return {"present": True, "plan": plan, "counts": count_rows, "text": "", "deviations": table,
+            "n_planned": int((pva["plan_id"].notna()).sum())}
+
+
+def _quality_section(wh, known: set[str], tables: dict[str, pd.DataFrame | None], alpha: float) -> dict:
+    raw = report_sql.raw_files(wh, known)
+    by_kind = None
+    damaged = None
+    if raw is not None and not raw.empty:
+        cur = raw[raw["status"] == "current"]
+        by_kind = cur.groupby("kind").agg(files=("path", "count"), lines_total=("lines_total", "sum"),
+                                          lines_damaged=("lines_damaged", "sum")).reset_index()
+        by_kind["damaged_pct"] = 100 * by_kind["lines_damaged"] / by_kind["lines_total"].where(by_kind["lines_total"] > 0)
+        damaged = cur[cur["lines_damaged"] > 0].sort_values("lines_damaged", ascending=False)
+    kinds = build_table(
+        "raw_kinds", "Raw files by kind", by_kind,
+        [("kind", "kind", T), ("files", "files", I), ("lines_total", "lines", I),
+         ("lines_damaged", "damaged lines", I), ("damaged_pct", "damaged (%)", F3)],
+        caption="Current versions of the ingested raw files. Every line is either in the warehouse or counted "
+                "as damaged with its line number.", missing="No raw files ingested yet.")
+    damaged_table = build_table(
+        "damaged_files", "Damaged lines per file", damaged,
+        [("path", "file", T), ("kind", "kind", T), ("lines_total", "lines", I), ("lines_damaged", "damaged", I)],
+        missing="No damaged lines in any current file.", limit=25)
+    reasons = build_table(
+        "damage_reasons", "Why lines were counted as damaged", report_sql.damage_reasons(wh, known),
+        [("kind", "kind", T), ("reason", "reason", T), ("lines", "lines", I), ("files", "files", I)],
+        missing="No damaged lines recorded.")
+    statuses = report_sql.experiment_status_counts(wh, known)
+    exp_status = build_table("experiment_status", "Experiments by energy status", statuses,
+                             [("status", "status", T), ("experiments", "experiments", I)],
+                             caption="'ok' experiments enter the energy statistics; the others say why not.",
+                             missing="No experiments recorded yet.")
+    decisions = report_sql.jump_decisions(wh, known)
+    jump_summary = None
+    decision_table = build_table("jump_decisions", "Jumps by review decision and automatic flags", decisions,
+                                 [("decision", "decision", T), ("auto_flags", "automatic flags", T),
+                                  ("decided_by", "decided by", T), ("jumps", "jumps", I)],
+                                 missing="No jumps segmented yet: run `hopstudy jumps`.", limit=30)
+    if decisions is not None and not decisions.empty:
+        d = decisions.groupby("decision")["jumps"].sum()
+        flagged = int(decisions.loc[~decisions["auto_flags"].str.strip().isin(["", "[]", "{}"]), "jumps"].sum())
+        jump_summary = {"total": int(d.sum()), "accepted": int(d.get("accepted", 0)),
+                        "rejected": int(d.get("rejected", 0)), "pending": int(d.get("pending", 0)),
+                        "flagged": flagged}
+    ss = tables.get("several_starts")
+    if ss is not None and not ss.empty and "scope" in ss.columns:
+        ss = ss.assign(_o=ss["scope"].map({"overall_within_condition": 0, "overall": 1}).fillna(2))
+        ss = ss.sort_values(["_o", "foot_radius_m", "extension_stiffness_n_per_m", "ad_coefficient_kg_per_s"],
+                            na_position="first").drop(columns="_o")
+    starts = build_table("several_starts", "Several starts versus one start", ss,
+                         [("scope", "scope", T), ("code", "condition", T), ("n_several", "n several", I),
+                          ("n_one", "n one", I), ("mean_several", "mean several (J)", F2),
+                          ("mean_one", "mean one (J)", F2), ("test", "test", T), ("p_value", "p", P),
+                          ("welch_p_value", "Welch p", P), ("p_holm", "p Holm", P)], alpha=alpha, limit=12,
+                         caption="Whether experiments that needed more than one start cost a different energy "
+                                 "per jump (paper: no detectable difference).", missing=NOT_ANALYSED)
+    counts = build_table("accepted_jump_counts", "Accepted jumps per condition",
+                         _study_order(tables.get("accepted_jump_counts")),
+                         [("code", "condition", T), ("n_experiments", "experiments", I),
+                          ("n_experiments_ok", "with energy", I), ("detected", "jumps detected", I),
+                          ("accepted", "accepted", I), ("rejected", "rejected", I), ("pending", "pending", I),
+                          ("accepted_used", "used for heights", I)],
+                         caption="Jumps entering the height statistics (paper: 185-272 per condition).",
+                         missing=NOT_ANALYSED)
+    return {"kinds": kinds, "damaged": damaged_table, "reasons": reasons, "experiment_status": exp_status,
+            "decisions": decision_table, "jumps": jump_summary, "several_starts": starts, "accepted_counts": counts}
+
+
+def _energy_tables(tables: dict[str, pd.DataFrame | None], alpha: float) -> dict[str, Table]:
+    t1 = build_table(
+        "table1", "Table 1. Does the AD coefficient matter? One-way ANOVA across the five AD coefficients",
+        sort_design(tables.get("table1_anova")),
+        [("foot_radius_m", "foot radius", FOOT), ("extension_stiffness_n_per_m", "extension stiffness", K),
+         ("k_groups", "groups", I), ("n_total", "n", I), ("f_statistic", "F", F3), ("df_between", "df1", I),
+         ("df_within", "df2", I), ("p_value", "p", P), ("eta_squared", "eta\u00b2", F3)],
+        caption="Energy per jump across the AD coefficients, CE excluded (paper: p = 0.29 to 0.47, none significant).",
+        alpha=alpha, missing=NOT_ANALYSED)
+    t2 = build_table(
+        "table2", "Table 2. Pooled AD versus CE", sort_design(tables.get("table2_pooled")),
+        [("foot_radius_m", "foot radius", FOOT), ("extension_stiffness_n_per_m", "extension stiffness", K),
+         ("n_ad", "n AD", I), ("n_ce", "n CE", I), ("mean_ad", "mean AD (J)", F2), ("mean_ce", "mean CE (J)", F2),
+         ("f_test_p", "F-test p", P), ("test", "test", T), ("t_statistic", "t", F2), ("df", "df", F1),
+         ("p_value", "p", P), ("welch_p_value", "Welch p", P)],
+        caption="All AD experiments pooled against the CE experiments of the same foot and stiffness: the paper's "
+                "F-test-then-t procedure, with Welch's result beside it (paper: p = 0.002 to 0.071).",
+        alpha=alpha, missing=NOT_ANALYSED)
+    t3 = build_table(
+        "table3", "Table 3. Each AD coefficient versus its CE", sort_design(tables.get("table3_pairwise")),
+        [("foot_radius_m", "foot", FOOT), ("extension_stiffness_n_per_m", "stiffness", K),
+         ("ad_coefficient_kg_per_s", "AD coefficient", AD), ("n_ad", "n AD", I), ("n_ce", "n CE", I),
+         ("mean_ad", "mean AD (J)", F2), ("mean_ce", "mean CE (J)", F2), ("f_test_p", "F-test p", P),
+         ("test", "test", T), ("t_statistic", "t", F2), ("df", "df", F1), ("p_value", "p", P),
+         ("p_holm", "p Holm", P), ("p_bh", "p BH", P)],
+        caption="Twenty tests: unadjusted p as in the paper, then Holm (family-wise) and Benjamini-Hochberg "
+                "(false discovery rate) adjusted over the table.", alpha=alpha, missing=NOT_ANALYSED)
+    return {"table1": t1, "table2": t2, "table3": t3}
+
+
+def _savings_tables(tables: dict[str, pd.DataFrame | None], alpha: float) -> dict[str, Table]:
+    t4df = sort_design(tables.get("table4_savings"))
+    if t4df is not None and not t4df.empty:
+        t4df = t4df.copy()
+        t4df["ci"] = [fmt_ci(lo, hi) for lo, hi in zip(t4df.get("ci_low_pct"), t4df.get("ci_high_pct"))]
+        for extra in ("bootstrap_low_pct", "delta_low_pct"):
+            hi = extra.replace("_low_", "_high_")
+            if extra in t4df.columns and hi in t4df.columns:
+                t4df[extra.replace("_low_pct", "_ci")] = [fmt_ci(lo, h) for lo, h in zip(t4df[extra], t4df[hi])]
+    t4 = build_table(
+        "table4", "Table 4. Percent savings of active damping", t4df,
+        [("foot_radius_m", "foot radius", FOOT), ("extension_stiffness_n_per_m", "extension stiffness", K),
+         ("mean_ce", "mean CE (J)", F2), ("mean_ad", "mean AD pooled (J)", F2), ("savings_pct", "savings (%)", F1),
+         ("ci", "95% CI (%)", T), ("ci_method", "CI method", T), ("bootstrap_ci", "bootstrap 95% CI", T),
+         ("delta_ci", "delta-method 95% CI", T)],
+        caption="(CE - AD) / CE with the AD experiments pooled (paper: 14, 15, 10, 11 %), with a 95% confidence "
+                "interval.", missing=NOT_ANALYSED)
+    sba = _with_ci(sort_design(tables.get("savings_by_ad")))
+    by_ad = build_table("savings_by_ad", "Savings per AD coefficient", sba,
+                        [("foot_radius_m", "foot", FOOT), ("extension_stiffness_n_per_m", "stiffness", K),
+                         ("ad_coefficient_kg_per_s", "AD coefficient", AD), ("n_ad", "n AD", I), ("n_ce", "n CE", I),
+                         ("mean_ce", "mean CE (J)", F2), ("mean_ad", "mean AD (J)", F2),
+                         ("savings_pct", "savings (%)", F1), ("ci", "95% CI (%)", T)], missing=NOT_ANALYSED,
+                        caption="The same savings, AD coefficient by AD coefficient.")
+    pw = tables.get("power_analysis")
+    if pw is not None and not pw.empty:
+        pw = pw.sort_values(["comparison", "foot_radius_m", "extension_stiffness_n_per_m", "savings_pct"])
+    power = build_table("power", "Power and sample size", pw,
+                        [("comparison", "comparison", T), ("foot_radius_m", "foot", FOOT),
+                         ("extension_stiffness_n_per_m", "stiffness", K), ("savings_pct", "savings to detect (%)", F1),
+                         ("sd_ce", "SD CE (J)", F2), ("sd_ad", "SD AD (J)", F2), ("effect_size_d", "d", F2),
+                         ("n_per_condition_needed", "n per condition for 80%", I), ("n_ce", "n CE run", I),
+                         ("n_ad", "n AD run", I), ("achieved_power", "power this study had", F2),
+                         ("observed_savings_pct", "observed (%)", F1)], missing=NOT_ANALYSED,
+                        caption="From the measured variances: the power this study had, and how many experiments per "
+                                "condition would detect a given saving with 80% power (two-sided Welch test at the "
+                                "protocol's alpha), so the next study is planned rather than guessed.")
+    return {"table4": t4, "savings_by_ad": by_ad, "power": power}
+
+
+def _foot_tables(tables: dict[str, pd.DataFrame | None], alpha: float) -> dict[str, Table]:
+    t5df = tables.get("table5_foot_size")
+    if t5df is not None and not t5df.empty:
+        t5df = t5df.copy()
+        order = t5df["controller"].map({"CE": 0, "AD": 1}).fillna(1) if "controller" in t5df.columns else 0
+        t5df["_ce"] = order
+        t5df["_pooled"] = t5df["ad_coefficient_kg_per_s"].isna() & (t5df.get("controller", "AD") != "CE")
+        t5df = t5df.sort_values(["_pooled", "_ce", "extension_stiffness_n_per_m", "ad_coefficient_kg_per_s"],
+                                na_position="last").reset_index(drop=True)
+        t5df["ad_label"] = [("CE" if c == "CE" else AD(a)) for c, a in
+                            zip(t5df.get("controller", pd.Series(["AD"] * len(t5df))), t5df["ad_coefficient_kg_per_s"])]
+    t5 = build_table(
+        "table5", "Table 5. Large foot versus small foot", t5df,
+        [("extension_stiffness_n_per_m", "extension stiffness", K), ("ad_label", "AD coefficient", T),
+         ("n_large", "n large", I), ("n_small", "n small", I), ("mean_large", "mean large (J)", F2),
+         ("mean_small", "mean small (J)", F2), ("f_test_p", "F-test p", P), ("test", "test", T),
+         ("p_value", "p", P), ("p_holm", "p Holm", P), ("p_bh", "p BH", P)],
+        caption="Per stiffness and AD coefficient, per stiffness with AD pooled, and for CE (paper: CE p > 0.5, "
+                "so the cost under CE does not depend on foot size, as the simulator predicts).",
+        alpha=alpha, missing=NOT_ANALYSED)
+    pooled = build_table("pooled_by_stiffness", "Pooled across AD coefficients and feet, per stiffness",
+                         _with_ci(sort_design(tables.get("pooled_by_stiffness"))),
+                         [("extension_stiffness_n_per_m", "extension stiffness", K), ("n_ad", "n AD", I),
+                          ("n_ce", "n CE", I), ("mean_ad", "mean AD (J)", F2), ("mean_ce", "mean CE (J)", F2),
+                          ("savings_pct", "savings (%)", F1), ("ci", "95% CI (%)", T), ("test", "test", T),
+                          ("t_statistic", "t", F2), ("df", "df", F1), ("p_value", "p", P),
+                          ("welch_p_value", "Welch p", P)],
+                         alpha=alpha, missing=NOT_ANALYSED,
+                         caption="AD against CE at each extension stiffness (paper: all significant).")
+    return {"table5": t5, "pooled": pooled}
+
+
+def _heights_table(tables: dict[str, pd.DataFrame | None], alpha: float) -> Table:
+    return build_table(
+        "heights", "Apex height, AD versus CE", sort_design(tables.get("heights_vs_ce")),
+        [("foot_radius_m", "foot", FOOT), ("extension_stiffness_n_per_m", "stiffness", K),
+         ("ad_coefficient_kg_per_s", "AD coefficient", AD), ("n_ad", "jumps AD", I), ("n_ce", "jumps CE", I),
+         ("mean_apex_ad_m", "apex AD (mm)", MM), ("mean_apex_ce_m", "apex CE (mm)", MM),
+         ("diff_mm", "AD - CE (mm)", F1), ("test", "test", T), ("p_value", "p", P), ("p_holm", "p Holm", P),
+         ("p_bh", "p BH", P)],
+        caption="Accepted jumps only. The claim under test is 'no loss of height' (paper: AD up to 3 mm higher).",
+        alpha=alpha, missing=NOT_ANALYSED)
+
+
+def _model_tables(tables: dict[str, pd.DataFrame | None], alpha: float) -> dict[str, Table]:
+    whole = tables.get("whole_design_anova")
+    mixed = tables.get("mixed_model")
+    return {
+        "whole": build_table("whole_design", "Energy ~ foot x stiffness x controller (OLS ANOVA)", whole,
+                             [("term", "term", T), ("sum_sq", "sum of squares", F2), ("df", "df", F1),
+                              ("f_statistic", "F", F2), ("p_value", "p", P),
+                              ("partial_eta_squared", "partial eta\u00b2", F3), ("anova_type", "type", T),
+                              ("n_obs", "n", I)], alpha=alpha, p_column=_p_column(whole), missing=NOT_ANALYSED,
+                             caption="The whole design in one model: which factors and interactions carry the energy."),
+        "mixed": build_table("mixed_model", "Mixed model with a random intercept per day", _with_ci(mixed, "ci_low", "ci_high", 2),
+                             [("term", "term", T), ("estimate", "estimate (J)", F2), ("std_error", "SE", F2),
+                              ("z", "z", F2), ("p_value", "p", P), ("ci", "95% CI", T),
+                              ("ols_estimate", "OLS estimate", F2)],
+                             alpha=alpha, p_column=_p_column(mixed), missing=NOT_ANALYSED,
+                             note=_mixed_note(mixed),
+                             caption="Battery, oil and bed vary by day; a day-to-day variance near zero is the known "
+                                     "boundary case of MixedLM and is said so in the notes."),
+    }
+
+
+def _with_ci(df: pd.DataFrame | None, low: str = "ci_low_pct", high: str = "ci_high_pct",
+             digits: int = 1) -> pd.DataFrame | None:
+    if df is None or df.empty or low not in df.columns:
+        return df
+    return df.assign(ci=[fmt_ci(lo, hi, digits) for lo, hi in zip(df[low], df[high])])
+
+
+def _study_order(df: pd.DataFrame | None) -> pd.DataFrame | None:
+    if df is None or df.empty:
+        return df
+    return df.assign(_ad=df["ad_coefficient_kg_per_s"].fillna(0)).sort_values(
+        ["foot_radius_m", "extension_stiffness_n_per_m", "_ad"], ascending=[False, False, True]).drop(columns="_ad")
+
+
+def _mixed_note(df: pd.DataFrame | None) -> str:
+    if df is None or df.empty:
+        return ""
+    r = df.iloc[0]
+    parts = []
+    if "day_variance" in df.columns and finite(r["day_variance"]):
+        parts.append(f"day variance {r['day_variance']:.3f} J\u00b2 vs residual {r['residual_variance']:.3f} J\u00b2"
+                     f" (day share {100 * r['day_share']:.0f} %)")
+    if "n_days" in df.columns:
+        parts.append(f"{int(r['n_days'])} days, {int(r['n_obs'])} experiments")
+    if "boundary" in df.columns and bool(r["boundary"]):
+        parts.append("the day variance is at the boundary (zero): the mixed model reduces to OLS")
+    if "lrt_p_value" in df.columns and finite(r["lrt_p_value"]):
+        parts.append(f"likelihood-ratio test of the day effect p = {P(r['lrt_p_value'])}")
+    if "converged" in df.columns and not bool(r["converged"]):
+        parts.append("the fit did not converge")
+    if "formula" in df.columns and r["formula"]:
+        parts.append(f"formula {r['formula']}")
+    return "; ".join(parts) + "." if parts else ""
+
+
+def _p_column(df: pd.DataFrame | None) -> str:
+    if df is None:
+        return "p_value"
+    for c in ("p_value", "pvalue", "PR(>F)", "p"):
+        if c in df.columns:
+            return c
+    return "p_value"
+
+
+def _predictions_section(wh, known: set[str], energy: pd.DataFrame | None, apex: pd.DataFrame | None,
+                         tables: dict[str, pd.DataFrame | None], alpha: float) -> dict:
+    pred = report_sql.latest_predictions(wh, known, "protocol:")
+    sweep = report_sql.latest_predictions(wh, known, "figure2")
+    if sweep is None:
+        sweep = _any_sweep(wh, known)
+    info: dict[str, Any] = {"present": pred is not None and not pred.empty, "sweep_present": sweep is not None,
+                            "calibration_note": ""}
+    rows = None
+    if info["present"] and energy is not None and not energy.empty:
+        pred = pred.copy()
+        if pred["calibrated_joules"].isna().all():
+            pred, note = _calibrate_here(pred, energy)
+            info["calibration_note"] = note
+        else:
+            info["calibration_note"] = "Calibration offsets as stored with the predictions."
+        merged = energy.merge(pred[["condition_id", "joules", "calibration_offset_j", "calibrated_joules", "apex_m",
+                                    "status"]], on="condition_id", how="left")
+        if apex is not None and not apex.empty:
+            merged = merged.merge(apex[["condition_id", "mean_apex_m", "n"]].rename(columns={"n": "n_jumps"}),
+                                  on="condition_id", how="left")
+        rows = merged
+    elif info["present"]:
+        conds = report_sql.conditions(wh)[["condition_id", "code", "controller", "study_order"]]
+        rows = pred.drop(columns=["controller"]).merge(conds, on="condition_id", how="left").sort_values("study_order")
+    table = build_table(
+        "predictions", "Simulated and measured joules per jump, per condition", rows,
+        [("code", "condition", T), ("n", "experiments", I), ("mean_joules_per_jump", "measured mean (J)", F2),
+         ("se_joules_per_jump", "SE (J)", F2), ("joules", "simulated (J)", F2),
+         ("calibration_offset_j", "offset (J)", F2), ("calibrated_joules", "simulated + offset (J)", F2),
+         ("mean_apex_m", "measured apex (mm)", MM), ("apex_m", "simulated apex (mm)", MM), ("status", "sim status", T)],
+        caption="The simulator's raw prediction, and the prediction shifted by a constant per extension stiffness "
+                "so that the simulated CE jump matches the measured CE mean (paper section 2.3.1).",
+        missing="No predictions stored: run `hopstudy predict PROTOCOL`.")
+    savings_rows = _predicted_savings(rows, tables.get("table4_savings")) if rows is not None and "mean_joules_per_jump" in rows else None
+    savings = build_table(
+        "predicted_savings", "Predicted and measured savings", savings_rows,
+        [("foot_radius_m", "foot", FOOT), ("extension_stiffness_n_per_m", "stiffness", K),
+         ("sim_savings_pct", "simulated (%)", F1), ("sim_calibrated_savings_pct", "simulated + offset (%)", F1),
+         ("measured_savings_pct", "measured (%)", F1), ("measured_ci", "measured 95% CI (%)", T)],
+        caption="Savings of pooled AD over CE: from the raw simulation, from the calibrated simulation, and as "
+                "measured (Table 4).", missing="Needs both predictions and measurements.")
+    pvr = tables.get("predictions_vs_results")
+    if pvr is not None and not pvr.empty and "kind" in pvr.columns:
+        pvr = pvr[pvr["kind"] == "check"]
+    checks = build_table("predictions_vs_results", "The simulator's predictions, checked", pvr,
+                         [("prediction", "prediction", T), ("statement", "statement", T), ("verdict", "verdict", T),
+                          ("evidence", "evidence", T), ("p_value", "p", P)],
+                         missing=NOT_ANALYSED,
+                         caption="Paper section 3.3: the predicted ordering of savings, stated as holds or does not hold.")
+    fig_rows = None
+    if rows is not None and "mean_joules_per_jump" in rows:
+        fig_rows = pd.DataFrame({"label": rows["code"], "measured_mean_j": rows["mean_joules_per_jump"],
+                                 "measured_se_j": rows["se_joules_per_jump"], "predicted_j": rows["joules"],
+                                 "calibrated_j": rows["calibrated_joules"]})
+    info.update({"table": table, "savings": savings, "checks": checks, "sweep": sweep, "fig_rows": fig_rows,
+                 "mode": None if pred is None or pred.empty else str(pred["mode"].iloc[0]),
+                 "run_id": None if pred is None or pred.empty else str(pred["run_id"].iloc[0]),
+                 "sweep_run_id": None if sweep is None else str(sweep["run_id"].iloc[0]),
+                 "sweep_points": 0 if sweep is None else len(sweep),
+                 "sweep_failed": 0 if sweep is None else int((sweep["status"] != "ok").sum())})
+    return info
+
+
+def _any_sweep(wh, known: set[str]) -> pd.DataFrame | None:
+    """The newest stored sweep that is not a protocol prediction run."""
+    df = report_sql.latest_predictions(wh, known, "")
+    if df is None or df.empty or str(df["sweep_name"].iloc[0]).startswith("protocol:"):
+        return None
+    return df
+
+
+def _calibrate_here(pred: pd.DataFrame, energy: pd.DataFrame) -> tuple[pd.DataFrame, str]:
+    from hopstudy.sim.sweep import apply_calibration, calibration_offsets
+
+    ce = energy[energy["controller"] == "CE"]
+    if ce.empty:
+        return pred, "No measured CE experiments yet: no calibration possible."
+    means = ce.groupby("extension_stiffness_n_per_m")["mean_joules_per_jump"].mean().to_dict()
+    try:
+        offsets = calibration_offsets(pred, means)
+    except HopstudyError as exc:
+        return pred, f"Calibration not possible: {exc}"
+    text = "; ".join(f"{k:.0f} N/m: {v:+.2f} J" for k, v in sorted(offsets.items()))
+    return apply_calibration(pred, offsets), f"Offsets computed for this report from the measured CE means ({text})."
+
+
+def _predicted_savings(rows: pd.DataFrame, table4: pd.DataFrame | None) -> pd.DataFrame | None:
+    out = []
+    for (foot, k), g in rows.groupby(["foot_radius_m", "extension_stiffness_n_per_m"]):
+        ce, ad = g[g["controller"] == "CE"], g[g["controller"] == "AD"]
+        if ce.empty or ad.empty:
+            continue
+        sim_ce, sim_ad = float(ce["joules"].mean()), float(ad["joules"].mean())
+        cal_ce, cal_ad = float(ce["calibrated_joules"].mean()), float(ad["calibrated_joules"].mean())
+        row = {"foot_radius_m": foot, "extension_stiffness_n_per_m": k,
+               "sim_savings_pct": 100 * (sim_ce - sim_ad) / sim_ce if finite(sim_ce) and sim_ce else np.nan,
+               "sim_calibrated_savings_pct": 100 * (cal_ce - cal_ad) / cal_ce if finite(cal_ce) and cal_ce else np.nan,
+               "measured_savings_pct": np.nan, "measured_ci": DASH}
+        if table4 is not None and not table4.empty:
+            m = table4[np.isclose(table4["foot_radius_m"], foot) & np.isclose(table4["extension_stiffness_n_per_m"], k)]
+            if not m.empty:
+                row["measured_savings_pct"] = m["savings_pct"].iloc[0]
+                row["measured_ci"] = fmt_ci(m["ci_low_pct"].iloc[0], m["ci_high_pct"].iloc[0])
+        out.append(row)
+    return sort_design(pd.DataFrame(out)) if out else None
+
+
+def _trajectories(proto: dict | None, mode: str | None) -> dict:
+    """Simulated CE and AD jumps for Figures 1 and 8: the smallest foot, the softest extension spring and
+    the middle AD coefficient of the protocol (the paper's example condition)."""
+    if proto is None:
+        return {}
+    from hopstudy.sim.model import SimPoint, trajectory
+
+    content = json.loads(proto["content_json"])
+    feet = content.get("factors", {}).get("foot_radius_m", [])
+    conv = content.get("conversions", {})
+    gains = content.get("factors", {}).get("extension_gains", [])
+    ad_gains = sorted(content.get("factors", {}).get("ad_gains", []))
+    if not feet or not gains or not ad_gains:
+        return {}
+    foot = float(min(feet))
+    k = min(conv["stiffness"]["slope_n_per_m"] * g + conv["stiffness"]["intercept_n_per_m"] for g in gains)
+    g_mid = ad_gains[len(ad_gains) // 2]
+    d = conv["damping"]["slope_kg_per_s"] * g_mid + conv["damping"]["intercept_kg_per_s"]
+    mode = mode or "paper"
+    ce = trajectory(SimPoint(foot, float(k), 0.0), mode=mode, every_s=2e-4)
+    ad = trajectory(SimPoint(foot, float(k), float(d)), mode=mode, every_s=2e-4)
+    return {"ce": ce, "ad": ad, "foot": foot, "k": float(k), "d": float(d), "mode": mode,
+            "ce_j": ce.attrs["jump"]["joules"], "ad_j": ad.attrs["jump"]["joules"],
+            "ce_depth": ce.attrs["jump"]["max_depth_m"], "ad_depth": ad.attrs["jump"]["max_depth_m"],
+            "ce_ground": ce.attrs["jump"]["ground_j"], "ad_ground": ad.attrs["jump"]["ground_j"],
+            "leg": float(content.get("robot", {}).get("leg_neutral_m", 0.27))}
+
+
+def _provenance(wh, known: set[str], plan: dict | None, proto: dict | None, now: datetime,
+                analysis_runs: pd.DataFrame | None) -> dict:
+    raw = report_sql.raw_files(wh, known)
+    table = build_table(
+        "raw_files", "Raw files", raw,
+        [("path", "file", T), ("kind", "kind", T), ("bytes", "bytes", I), ("lines_total", "lines", I),
+         ("lines_damaged", "damaged", I), ("status", "status", T), ("sha256", "SHA-256", T)],
+        caption="Every raw file version ingested, with the SHA-256 of its bytes: each number in this report "
+                "traces back to these files.", missing="No raw files ingested yet.")
+    last = None
+    if analysis_runs is not None and not analysis_runs.empty:
+        col = next((c for c in ("finished_at", "created_at", "computed_at", "started_at") if c in analysis_runs), None)
+        last = str(analysis_runs.sort_values(col).iloc[-1][col]) if col else None
+    return {"raw": table, "plan_seed": None if plan is None else plan["seed"],
+            "plan_id": None if plan is None else plan["plan_id"],
+            "plan_sha256": None if plan is None else plan["plan_sha256"],
+            "protocol_id": None if proto is None else proto["protocol_id"],
+            "protocol_sha256": None if proto is None else proto["sha256"],
+            "version": __version__, "generated_at": now.strftime("%Y-%m-%d %H:%M:%S %Z").strip(),
+            "warehouse": str(wh.path), "schema_version": wh.schema_version(), "analysis_at": last}
+
+
+def _headline(tables: dict[str, pd.DataFrame | None], energy: pd.DataFrame | None) -> list[str]:
+    """A few sentences with the study's key numbers."""
+    lines = []
+    t4 = sort_design(tables.get("table4_savings"))
+    if t4 is not None and not t4.empty:
+        parts = [f"{FOOT(r.foot_radius_m)} foot, {K(r.extension_stiffness_n_per_m)}: {r.savings_pct:.1f} %"
+                 + (f" (95% CI {r.ci_low_pct:.1f} to {r.ci_high_pct:.1f})" if finite(r.ci_low_pct) else "")
+                 for r in t4.itertuples()]
+        lines.append("Active damping saved energy per jump in every foot and stiffness combination: " + "; ".join(parts) + ".")
+    t1 = tables.get("table1_anova")
+    if t1 is not None and not t1.empty and "p_value" in t1:
+        lines.append(f"The AD coefficient itself did not matter much: Table 1 ANOVA p from {t1['p_value'].min():.2f} "
+                     f"to {t1['p_value'].max():.2f}.")
+    h = tables.get("heights_vs_ce")
+    if h is not None and not h.empty and "diff_mm" in h:
+        lines.append(f"Apex height, AD minus CE: {h['diff_mm'].min():+.1f} to {h['diff_mm'].max():+.1f} mm across conditions.")
+    if energy is not None and not energy.empty:
+        lines.append(f"{int(energy['n'].sum())} experiments with a usable energy over {len(energy)} conditions, "
+                     f"{energy['n'].min()}-{energy['n'].max()} per condition.")
+    return lines
+
+
+def collect(wh, now: datetime) -> dict:
+    """The template context of the whole report."""
+    known = report_sql.relations(wh)
+    proto = report_sql.latest_protocol(wh) if "protocols" in known else None
+    plan = report_sql.latest_plan(wh) if "plans" in known else None
+    stale, stale_text = _analysis_state(wh)
+    tables = {name: report_sql.read_relation(wh, name, known) for name in ANALYSIS_TABLES}
+    caveats = []
+    if stale_text:
+        caveats.append(stale_text)
+    if proto is None:
+        caveats.append("No protocol stored: run `hopstudy plan PROTOCOL ...` first.")
+    protocol = _protocol_section(wh, proto, plan)
+    alpha = float(protocol.get("alpha", 0.05)) if protocol["present"] else 0.05
+    energy = report_sql.energy_by_condition(wh, known)
+    apex = report_sql.apex_by_condition(wh, known)
+    predictions = _predictions_section(wh, known, energy, apex, tables, alpha)
+    if not predictions["present"]:
+        caveats.append("No simulator predictions stored: run `hopstudy predict PROTOCOL`.")
+    traj = _trajectories(proto, predictions["mode"])
+    fit, points = report_sql.passive_fit(wh, known)
+    duration = float(protocol.get("duration_min") or 12.0) if protocol["present"] else 12.0
+    figs = {
+        "fig4": figures.condition_means_figure(
+            energy if energy is not None else pd.DataFrame(), "joules_per_jump", "joules per jump (mean \u00b1 SE)",
+            "fig4-energy"),
+        "fig5": figures.condition_means_figure(
+            apex if apex is not None else pd.DataFrame(), "apex_m", "apex height of the centre of mass (mm, mean \u00b1 SE)",
+            "fig5-apex", scale=1000.0),
+        "fig2": figures.sweep_figure(predictions["sweep"]),
+        "fig8": figures.trajectory_figure(traj.get("ce"), traj.get("ad"), traj.get("leg", 0.27),
+                                          _traj_caption(traj)) if traj else figures.trajectory_figure(None, None, 0.27, ""),
+        "fig1": figures.ground_power_figure(traj.get("ce"), traj.get("ad"), traj.get("foot", 0.038),
+                                            _traj_caption(traj)) if traj else figures.ground_power_figure(None, None, 0.038, ""),
+        "passive": figures.passive_fit_figure(points, fit, duration),
+        "predictions": figures.predictions_figure(predictions["fig_rows"]),
+    }
+    title = protocol.get("title") if protocol["present"] else "hopstudy report"
+    name = proto["name"] if proto else "study"
+    return {
+        "title": title or "hopstudy report",
+        "study_slug": _slug(name),
+        "study_name": name,
+        "sections": [{"id": k, "title": t} for k, t in SECTIONS],
+        "section_title": dict(SECTIONS),
+        "caveats": caveats,
+        "stale": stale,
+        "headline": _headline(tables, energy),
+        "protocol": protocol,
+        "plan": _plan_section(wh, plan),
+        "quality": _quality_section(wh, known, tables, alpha),
+        "energy": _energy_tables(tables, alpha),
+        "savings": _savings_tables(tables, alpha),
+        "foot": _foot_tables(tables, alpha),
+        "heights": _heights_table(tables, alpha),
+        "models": _model_tables(tables, alpha),
+        "predictions": predictions,
+        "traj": {k: v for k, v in traj.items() if k not in ("ce", "ad")},
+        "passive": {"fit": fit, "n_points": 0 if points is None else len(points), "duration_min": duration},
+        "figures": figs,
+        "provenance": _provenance(wh, known, plan, proto, now, tables.get("analysis_runs")),
+        "alpha": alpha,
+    }
+
+
+def _traj_caption(traj: dict) -> str:
+    if not traj:
+        return ""
+    return (f"foot {traj['foot'] * 1000:.0f} mm, k = {traj['k']:.0f} N/m, AD d = {traj['d']:.0f} kg/s "
+            f"({traj['mode']} mode)")
+
+
+__all__ = ["SECTIONS", "collect"]

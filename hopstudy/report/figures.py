@@ -1,0 +1,328 @@
+"""The report's figures: matplotlib drawings returned as inline SVG text.
+
+Each function takes plain DataFrames (shaped like the warehouse tables it draws) and returns an SVG
+string ready to paste into HTML; text stays text (`svg.fonttype = none`) so it is sharp in print and
+searchable. Styles separate foot size by colour and marker size and extension stiffness by line
+style, so the figures read in greyscale too (paper Figures 4 and 5 use the same encoding).
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import re
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+FOOT_COLOURS = ("#1f4e8c", "#d0641c", "#2e7d32", "#7b1fa2")
+STIFFNESS_STYLES = ("-", "--", ":", "-.")
+FIGURE_WIDTH_IN = 6.6
+_RC = {
+    "font.size": 8.5,
+    "axes.titlesize": 9,
+    "axes.labelsize": 8.5,
+    "legend.fontsize": 7.5,
+    "xtick.labelsize": 7.5,
+    "ytick.labelsize": 7.5,
+    "axes.spines.top": False,
+    "axes.spines.right": False,
+    "axes.grid": True,
+    "grid.color": "#dddddd",
+    "grid.linewidth": 0.5,
+    "svg.fonttype": "none",
+    "font.family": "sans-serif",
+    "font.sans-serif": ["DejaVu Sans", "Liberation Sans", "Arial", "sans-serif"],
+}
+
+
+def _svg(fig: plt.Figure, name: str) -> str:
+    """Serialise a figure to an SVG element sized by CSS (ids salted by `name` so figures can share a page)."""
+    buf = io.StringIO()
+    with matplotlib.rc_context({"svg.hashsalt": name, **_RC}):
+        fig.savefig(buf, format="svg", bbox_inches="tight", pad_inches=0.04, metadata={"Date": None})
+    plt.close(fig)
+    text = buf.getvalue()
+    text = text[text.index("<svg"):]
+    text = re.sub(r'<svg([^>]*?) width="([\d.]+)pt" height="([\d.]+)pt"',
+                  lambda m: f'<svg{m.group(1)} class="figure-svg" data-figure="{name}" '
+                            f'width="{m.group(2)}pt" height="{m.group(3)}pt"',
+                  text, count=1)
+    return text
+
+
+def _figure(height_in: float, ncols: int = 1, nrows: int = 1, **kw):
+    with matplotlib.rc_context(_RC):
+        fig, axes = plt.subplots(nrows, ncols, figsize=(FIGURE_WIDTH_IN, height_in), squeeze=False, **kw)
+    return fig, axes
+
+
+def _apply_rc(ax) -> None:
+    for side in ("top", "right"):
+        ax.spines[side].set_visible(False)
+    ax.grid(True, color="#dddddd", linewidth=0.5)
+    ax.set_axisbelow(True)
+
+
+def _empty(name: str, message: str, height_in: float = 1.6) -> str:
+    """A framed placeholder saying why a figure could not be drawn."""
+    fig, axes = _figure(height_in)
+    ax = axes[0, 0]
+    ax.set_axis_off()
+    ax.text(0.5, 0.5, message, ha="center", va="center", wrap=True, fontsize=9, color="#555555",
+            transform=ax.transAxes)
+    ax.add_patch(plt.Rectangle((0, 0), 1, 1, fill=False, ec="#bbbbbb", lw=0.8, transform=ax.transAxes))
+    return _svg(fig, name)
+
+
+def _foot_keys(values) -> list[float]:
+    return sorted({round(float(v), 6) for v in values}, reverse=True)
+
+
+def _stiffness_keys(values) -> list[float]:
+    return sorted({round(float(v), 6) for v in values}, reverse=True)
+
+
+def _foot_label(radius_m: float) -> str:
+    return f"foot {radius_m * 1000:.0f} mm"
+
+
+def _stiffness_label(k: float) -> str:
+    return f"{k:.0f} N/m"
+
+
+def condition_means_figure(summary: pd.DataFrame, value: str, ylabel: str, name: str, scale: float = 1.0,
+                           title: str | None = None) -> str:
+    """Mean +- SE of `value` per condition against the AD coefficient (CE drawn at 0 kg/s), one line per
+    foot x extension stiffness. `summary` columns: foot_radius_m, extension_stiffness_n_per_m,
+    ad_coefficient_kg_per_s (NaN or 0 for CE), n, mean_<value>, se_<value>."""
+    mean_col, se_col = f"mean_{value}", f"se_{value}"
+    data = summary.dropna(subset=[mean_col]) if mean_col in summary.columns else summary.iloc[0:0]
+    if data.empty:
+        return _empty(name, "No measurements yet for this figure.")
+    data = data.assign(ad=pd.to_numeric(data["ad_coefficient_kg_per_s"], errors="coerce").fillna(0.0))
+    fig, axes = _figure(3.3)
+    ax = axes[0, 0]
+    _apply_rc(ax)
+    feet = _foot_keys(data["foot_radius_m"])
+    stiffs = _stiffness_keys(data["extension_stiffness_n_per_m"])
+    offsets = np.linspace(-6, 6, max(1, len(feet) * len(stiffs)))
+    i = 0
+    for fi, foot in enumerate(feet):
+        for si, k in enumerate(stiffs):
+            part = data[np.isclose(data["foot_radius_m"], foot) & np.isclose(data["extension_stiffness_n_per_m"], k)]
+            part = part.sort_values("ad")
+            if part.empty:
+                continue
+            x = part["ad"].to_numpy() + offsets[i]
+            i += 1
+            y = part[mean_col].to_numpy() * scale
+            se = part[se_col].fillna(0).to_numpy() * scale if se_col in part.columns else None
+            ax.errorbar(x, y, yerr=se, color=FOOT_COLOURS[fi % 4], ls=STIFFNESS_STYLES[si % 4], lw=1.1,
+                        marker="o", mfc="white", mew=1.1, ms=4.5 + 2.5 * (len(feet) - 1 - fi), capsize=2.5,
+                        elinewidth=0.8, label=f"{_foot_label(foot)}, {_stiffness_label(k)}")
+    ads = sorted(data["ad"].unique())
+    ax.set_xticks(ads)
+    ax.set_xticklabels(["CE\n(0)" if a == 0 else f"{a:.0f}" for a in ads])
+    ax.set_xlabel("active damping coefficient d_AD (kg/s); CE = compression-extension control")
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title, loc="left")
+    ax.legend(loc="best", frameon=False, ncol=2)
+    return _svg(fig, name)
+
+
+def sweep_figure(sweep: pd.DataFrame, name: str = "fig2-sweep") -> str:
+    """Simulated joules per jump against the AD coefficient, one panel per ground scaling (kg x, bg x),
+    lines per foot x extension stiffness (paper Figure 2). Columns as the `predictions` table."""
+    if sweep is None or sweep.empty:
+        return _empty(name, "No simulated sweep stored (run `hopstudy sweep figure2`).")
+    data = sweep.copy()
+    data["ad"] = pd.to_numeric(data["ad_coefficient_kg_per_s"], errors="coerce").fillna(0.0)
+    ok = data[data["status"] == "ok"]
+    if ok.empty:
+        return _empty(name, "Every point of the stored sweep failed; no energies to draw.")
+    scales = sorted({(float(a), float(b)) for a, b in zip(data["kg_scale"], data["bg_scale"])},
+                    key=lambda s: (s != (1.0, 1.0), s))
+    ncols = min(3, len(scales))
+    nrows = math.ceil(len(scales) / ncols)
+    fig, axes = _figure(2.25 * nrows + 0.35, ncols=ncols, nrows=nrows, sharex=True)
+    feet = _foot_keys(data["foot_radius_m"])
+    stiffs = _stiffness_keys(data["extension_stiffness_n_per_m"])
+    handles = {}
+    for idx, (kgs, bgs) in enumerate(scales):
+        ax = axes[idx // ncols, idx % ncols]
+        _apply_rc(ax)
+        part = ok[np.isclose(ok["kg_scale"], kgs) & np.isclose(ok["bg_scale"], bgs)]
+        for fi, foot in enumerate(feet):
+            for si, k in enumerate(stiffs):
+                line = part[np.isclose(part["foot_radius_m"], foot)
+                            & np.isclose(part["extension_stiffness_n_per_m"], k)].sort_values("ad")
+                if line.empty:
+                    continue
+                (h,) = ax.plot(line["ad"], line["joules"], color=FOOT_COLOURS[fi % 4], ls=STIFFNESS_STYLES[si % 4],
+                               lw=1.2, marker="o" if len(line) <= 8 else None, ms=3)
+                ce = line[line["ad"] == 0]
+                if not ce.empty:
+                    ax.plot(ce["ad"], ce["joules"], marker="s", ms=4, color=FOOT_COLOURS[fi % 4], ls="none")
+                handles[f"{_foot_label(foot)}, {_stiffness_label(k)}"] = h
+        failed = int(((data["status"] != "ok") & np.isclose(data["kg_scale"], kgs)
+                      & np.isclose(data["bg_scale"], bgs)).sum())
+        label = "nominal ground" if (kgs, bgs) == (1.0, 1.0) else f"k_g x{kgs:g}, d_g x{bgs:g}"
+        ax.set_title(label + (f" ({failed} failed)" if failed else ""), loc="left")
+        if idx % ncols == 0:
+            ax.set_ylabel("simulated J per jump")
+        if idx // ncols == nrows - 1 or idx + ncols >= len(scales):
+            ax.set_xlabel("d_AD (kg/s); 0 = CE")
+            ax.tick_params(labelbottom=True)
+    for idx in range(len(scales), nrows * ncols):
+        ax = axes[idx // ncols, idx % ncols]
+        ax.set_axis_off()
+        if handles:
+            ax.legend(list(handles.values()), list(handles.keys()), loc="center", frameon=False)
+            handles = {}
+    if handles:
+        fig.legend(list(handles.values()), list(handles.keys()), loc="lower center", ncol=len(handles),
+                   frameon=False, bbox_to_anchor=(0.5, -0.06))
+    fig.tight_layout()
+    return _svg(fig, name)
+
+
+def trajectory_figure(ce: pd.DataFrame | None, ad: pd.DataFrame | None, leg_length_m: float, caption: str,
+                      name: str = "fig8-trajectory") -> str:
+    """Body and foot height against time through stance and flight, CE dashed and AD dotted (paper
+    Figure 8). Frames as `hopstudy.sim.trajectory` returns them."""
+    if ce is None or ad is None or ce.empty or ad.empty:
+        return _empty(name, "No simulated trajectory available.")
+    fig, axes = _figure(3.0)
+    ax = axes[0, 0]
+    _apply_rc(ax)
+    for traj, style, label in ((ce, "--", "CE"), (ad, ":", "AD")):
+        ax.plot(traj["t_s"], traj["x_b_m"] + leg_length_m, color="#1f4e8c", ls=style, lw=1.5,
+                label=f"body centre of mass, {label}")
+        ax.plot(traj["t_s"], traj["x_f_m"], color="#b3261e", ls=style, lw=1.5, label=f"foot, {label}")
+        lift = traj[traj["phase"] == "flight"]["t_s"]
+        if not lift.empty:
+            ax.axvline(float(lift.iloc[0]), color="#888888", ls=style, lw=0.7)
+    ax.axhline(0.0, color="#444444", lw=0.8)
+    ax.text(ax.get_xlim()[1], 0.003, "bed surface", ha="right", va="bottom", fontsize=7, color="#444444")
+    ax.set_xlabel("time from touchdown (s); thin vertical lines: liftoff")
+    ax.set_ylabel("height above the undisturbed bed (m)")
+    ax.set_title(caption, loc="left")
+    ax.legend(loc="upper left", frameon=False, ncol=2)
+    return _svg(fig, name)
+
+
+def ground_power_grid(radius_m: float, depth_max_m: float, speed_max_m_per_s: float, n: int = 90,
+                      kg_scale: float = 1.0, bg_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Paper Eq. 2 over foot depth x foot velocity: P = -(k_g(x_f) |v_f| + d_g(x_f) |v_f|^3) while the foot
+    intrudes (v_f < 0), zero when it withdraws (the bed has no restoring force). Returns (x_f, v_f, P)."""
+    from hopstudy.sim import kernel
+
+    depths = np.linspace(0.0, depth_max_m, n)
+    velocities = np.linspace(-speed_max_m_per_s, 0.25 * speed_max_m_per_s, n)
+    f_k = np.empty(n)
+    d_g = np.empty(n)
+    for i, z in enumerate(depths):
+        terms = kernel.ground_terms(float(z), float(radius_m))
+        f_k[i] = kg_scale * terms[3]
+        d_g[i] = bg_scale * terms[6]
+    v = velocities[None, :]
+    speed = np.where(v < 0, -v, 0.0)
+    power = -(f_k[:, None] * speed + d_g[:, None] * speed ** 3)
+    return -depths, velocities, power
+
+
+def ground_power_figure(ce: pd.DataFrame | None, ad: pd.DataFrame | None, radius_m: float, caption: str,
+                        name: str = "fig1-ground-power") -> str:
+    """The ground's power function (paper Eq. 2) as filled contours over foot position x foot velocity,
+    with the CE and AD stance trajectories through it (paper Figure 1)."""
+    if ce is None or ad is None or ce.empty or ad.empty:
+        return _empty(name, "No simulated trajectory available.")
+    stance = [t[t["phase"] == "stance"] for t in (ce, ad)]
+    depth_max = max(0.01, 1.1 * max(float(-s["x_f_m"].min()) for s in stance))
+    speed_max = max(0.2, 1.05 * max(float(-s["v_f_m_per_s"].min()) for s in stance))
+    x_f, v_f, power = ground_power_grid(radius_m, depth_max, speed_max)
+    fig, axes = _figure(3.4)
+    ax = axes[0, 0]
+    floor = float(np.percentile(power, 2))
+    levels = np.linspace(floor, 0.0, 15)
+    cs = ax.contourf(v_f, x_f, np.clip(power, floor, 0.0), levels=levels, cmap="viridis")
+    cbar = fig.colorbar(cs, ax=ax, pad=0.02)
+    cbar.set_label("ground power dE/dt (W), Eq. 2")
+    cbar.ax.tick_params(labelsize=7)
+    for s, style, label in ((stance[0], "--", "CE stance"), (stance[1], ":", "AD stance")):
+        ax.plot(s["v_f_m_per_s"], s["x_f_m"], color="white", ls="-", lw=3.0, alpha=0.8)
+        ax.plot(s["v_f_m_per_s"], s["x_f_m"], color="#b3261e" if label.startswith("CE") else "black",
+                ls=style, lw=1.6, label=label)
+        ax.plot(s["v_f_m_per_s"].iloc[0], s["x_f_m"].iloc[0], marker="o", color="black", ms=3.5)
+    ax.set_xlabel("foot velocity v_f (m/s); negative = into the bed")
+    ax.set_ylabel("foot position x_f (m); 0 = bed surface")
+    ax.set_title(caption, loc="left")
+    ax.legend(loc="lower right", frameon=True, framealpha=0.85)
+    ax.set_xlim(v_f.min(), v_f.max())
+    ax.set_ylim(x_f.min(), 0.0)
+    return _svg(fig, name)
+
+
+def passive_fit_figure(points: pd.DataFrame | None, fit: dict | None, planned_duration_min: float,
+                       name: str = "fig-passive-draw") -> str:
+    """Charge drawn with the robot idle against duration, with the fitted line and its prediction band;
+    the protocol's experiment duration is marked (raw-formats section 4)."""
+    if points is None or points.empty or not fit:
+        return _empty(name, "No passive-draw calibration ingested yet.")
+    fig, axes = _figure(2.7)
+    ax = axes[0, 0]
+    _apply_rc(ax)
+    x = points["duration_min"].to_numpy(dtype=float)
+    y = points["charged_mah"].to_numpy(dtype=float)
+    a, b = float(fit["a_mah"]), float(fit["b_mah_per_min"])
+    grid = np.linspace(0.0, max(x.max(), planned_duration_min) * 1.05, 100)
+    if len(x) > 2:
+        resid = y - (a + b * x)
+        s = math.sqrt(float(np.sum((resid - resid.mean()) ** 2)) / (len(x) - 2))
+        xm = x.mean()
+        sxx = float(np.sum((x - xm) ** 2))
+        from scipy import stats as _st
+
+        t = _st.t.ppf(0.975, len(x) - 2)
+        half = t * s * np.sqrt(1 + 1 / len(x) + (grid - xm) ** 2 / sxx) if sxx > 0 else np.zeros_like(grid)
+        ax.fill_between(grid, a + b * grid - half, a + b * grid + half, color="#1f4e8c", alpha=0.15,
+                        label="95% prediction band")
+    ax.plot(grid, a + b * grid, color="#1f4e8c", lw=1.3,
+            label=f"fit: {a:.2f} mAh + {b:.3f} mAh/min x t (R\u00b2 = {float(fit['r_squared']):.4f})")
+    ax.plot(x, y, "o", color="#d0641c", ms=4.5, label=f"calibration runs (n = {len(x)})")
+    p = a + b * planned_duration_min
+    ax.plot([planned_duration_min], [p], marker="D", color="black", ms=5, ls="none",
+            label=f"experiment ({planned_duration_min:g} min): {p:.1f} mAh")
+    ax.set_xlabel("duration with the robot idle (min)")
+    ax.set_ylabel("charge to recharge (mAh)")
+    ax.legend(loc="upper left", frameon=False)
+    return _svg(fig, name)
+
+
+def predictions_figure(rows: pd.DataFrame | None, name: str = "fig-predictions") -> str:
+    """Measured joules per jump (mean +- SE) beside the raw and calibrated simulator predictions, per
+    condition. Columns: label, measured_mean_j, measured_se_j, predicted_j, calibrated_j."""
+    if rows is None or rows.empty:
+        return _empty(name, "No predictions stored (run `hopstudy predict PROTOCOL`).")
+    fig, axes = _figure(3.0)
+    ax = axes[0, 0]
+    _apply_rc(ax)
+    xs = np.arange(len(rows))
+    ax.errorbar(xs, rows["measured_mean_j"], yerr=rows["measured_se_j"].fillna(0), fmt="o", color="black",
+                ms=4, capsize=2, label="measured mean +- SE")
+    ax.plot(xs, rows["predicted_j"], "x", color="#888888", ms=5, label="simulated (raw)")
+    if rows["calibrated_j"].notna().any():
+        ax.plot(xs, rows["calibrated_j"], "s", mfc="none", color="#d0641c", ms=5,
+                label="simulated + CE calibration offset")
+    ax.set_xticks(xs)
+    ax.set_xticklabels(rows["label"], rotation=90, fontsize=6.5)
+    ax.set_ylabel("J per jump")
+    ax.legend(loc="best", frameon=False, ncol=3)
+    return _svg(fig, name)

@@ -1,0 +1,144 @@
+"""Report tables: DataFrames turned into captioned, formatted rows for the HTML template.
+
+A column spec names a source column, its header (with units) and how to print it; columns a table
+does not have are skipped, so the report keeps working as stages add columns. Cells that could not
+be computed print as an em dash and the row's `note` says why.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import pandas as pd
+
+DASH = "\u2014"
+
+
+def _is_missing(v: Any) -> bool:
+    if v is None:
+        return True
+    try:
+        return bool(pd.isna(v))
+    except (TypeError, ValueError):
+        return False
+
+
+def fmt_p(v: Any) -> str:
+    if _is_missing(v):
+        return DASH
+    v = float(v)
+    if v < 0.001:
+        return "< 0.001"
+    return f"{v:.3f}"
+
+
+def fmt_num(digits: int) -> Callable[[Any], str]:
+    def f(v: Any) -> str:
+        if _is_missing(v):
+            return DASH
+        try:
+            return f"{float(v):,.{digits}f}"
+        except (TypeError, ValueError):
+            return str(v)
+    return f
+
+
+def fmt_int(v: Any) -> str:
+    if _is_missing(v):
+        return DASH
+    try:
+        return f"{round(float(v)):,}"
+    except (TypeError, ValueError):
+        return str(v)
+
+
+def fmt_foot(v: Any) -> str:
+    return DASH if _is_missing(v) else f"{float(v) * 1000:.0f} mm"
+
+
+def fmt_stiffness(v: Any) -> str:
+    return "pooled" if _is_missing(v) else f"{float(v):,.0f} N/m"
+
+
+def fmt_ad(v: Any) -> str:
+    return "pooled" if _is_missing(v) else ("CE" if float(v) == 0 else f"{float(v):,.0f} kg/s")
+
+
+def fmt_mm(v: Any) -> str:
+    return DASH if _is_missing(v) else f"{float(v) * 1000:.1f}"
+
+
+def fmt_text(v: Any) -> str:
+    if _is_missing(v):
+        return ""
+    if isinstance(v, float) and v.is_integer():
+        return str(int(v))
+    return str(v)
+
+
+def fmt_ci(low: Any, high: Any, digits: int = 1) -> str:
+    if _is_missing(low) or _is_missing(high):
+        return DASH
+    return f"[{float(low):.{digits}f}, {float(high):.{digits}f}]"
+
+
+P = fmt_p
+F1, F2, F3, F4 = fmt_num(1), fmt_num(2), fmt_num(3), fmt_num(4)
+I = fmt_int
+T = fmt_text
+FOOT = fmt_foot
+K = fmt_stiffness
+AD = fmt_ad
+MM = fmt_mm
+
+
+@dataclass
+class Table:
+    """A rendered table: title, caption, header row, body rows (strings), note and emphasis flags."""
+
+    key: str
+    title: str
+    caption: str
+    headers: list[str]
+    rows: list[list[str]]
+    significant: list[bool] = field(default_factory=list)
+    note: str = ""
+    missing: str = ""
+    truncated: int = 0
+
+
+def build_table(key: str, title: str, df: pd.DataFrame | None, spec: Sequence[tuple[str, str, Callable]],
+                caption: str = "", missing: str = "", alpha: float | None = None, p_column: str = "p_value",
+                limit: int | None = None, note: str = "") -> Table:
+    """Format `df` by `spec` (column, header, formatter). A None/empty frame gives a table that says
+    `missing`; rows with p < alpha in `p_column` are marked significant; `limit` caps the body rows."""
+    if df is None or df.empty:
+        return Table(key, title, caption, [], [], missing=missing or "Not computed yet.", note=note)
+    cols = [(c, h, f) for c, h, f in spec if c in df.columns]
+    if "note" in df.columns and df["note"].notna().any() and "note" not in [c for c, _, _ in cols]:
+        cols.append(("note", "note", T))
+    shown = df if limit is None else df.head(limit)
+    rows = [[f(r[c]) for c, _, f in cols] for _, r in shown.iterrows()]
+    sig = []
+    if alpha is not None and p_column in df.columns:
+        sig = [(not _is_missing(p)) and float(p) < alpha for p in shown[p_column]]
+    return Table(key, title, caption, [h for _, h, _ in cols], rows, sig, note=note,
+                 truncated=max(0, len(df) - len(shown)))
+
+
+def sort_design(df: pd.DataFrame | None) -> pd.DataFrame | None:
+    """Order rows as the paper's tables do: small foot first, soft spring first, AD coefficient up."""
+    if df is None or df.empty:
+        return df
+    keys = [c for c in ("foot_radius_m", "extension_stiffness_n_per_m", "ad_coefficient_kg_per_s") if c in df.columns]
+    if not keys:
+        return df
+    return df.sort_values(keys, na_position="last", kind="stable").reset_index(drop=True)
+
+
+def finite(v: Any) -> bool:
+    return not _is_missing(v) and math.isfinite(float(v))
+
