@@ -209,11 +209,11 @@ def _passive(ctx: _Context, raw: _Raw) -> FileResult:
     points["charger_path"] = None
     points["charger_sha256"] = None
     for i, row in points.iterrows():
-        if row["charger_log"]:
+        if _given(row["charger_log"]):
             log_raw = _read(base / row["charger_log"])
             log = parse_charger(log_raw)
             charged = log.charge_for_experiment(log_raw.path)
-            if pd.notna(row["charged_mah"]) and abs(row["charged_mah"] - charged) > 1:
+            if _given(row["charged_mah"]) and abs(row["charged_mah"] - charged) > 1:
                 raise HopstudyError(f"{raw.path}:{row['line_no']}: charged_mah {row['charged_mah']:g} contradicts"
                                     f" {log_raw.path} ({charged:g} mAh)")
             points.at[i, "charged_mah"] = charged
@@ -235,6 +235,11 @@ def _passive(ctx: _Context, raw: _Raw) -> FileResult:
 
 # -- experiment sheet -------------------------------------------------------------------------
 
+def _given(value) -> bool:
+    """A filled-in cell (not None, NaN or empty)."""
+    return value is not None and not (isinstance(value, float) and pd.isna(value)) and value != ""
+
+
 def _close(a: float | None, b: float | None) -> bool:
     if a is None or b is None or pd.isna(a) or pd.isna(b):
         return (a is None or pd.isna(a)) and (b is None or pd.isna(b))
@@ -244,12 +249,12 @@ def _close(a: float | None, b: float | None) -> bool:
 def _contradiction(row: pd.Series, slot: pd.Series) -> str | None:
     for col in ("code", "controller"):
         value = row[f"sheet_{col}"]
-        if value is not None and pd.notna(value) and str(value) != str(slot[col]):
+        if _given(value) and str(value) != str(slot[col]):
             return f"{col} {value} contradicts the plan ({slot[col]})"
     for col in ("foot_radius_m", "extension_gain", "ad_gain"):
         value = row[f"sheet_{col}"]
-        if value is None or pd.isna(value):
-            if col == "ad_gain" and row["sheet_controller"] is not None and pd.notna(slot[col]):
+        if not _given(value):
+            if col == "ad_gain" and _given(row["sheet_controller"]) and _given(slot[col]):
                 return f"ad_gain is blank but the plan has {slot[col]:g}"
             continue
         if not _close(value, slot[col]):
@@ -259,7 +264,7 @@ def _contradiction(row: pd.Series, slot: pd.Series) -> str | None:
 
 def _condition_from_sheet(ctx: _Context, row: pd.Series) -> str | None:
     code = row["sheet_code"]
-    if code is None or pd.isna(code):
+    if not _given(code):
         return None
     conditions = ingest_sql.conditions_frame(ctx.wh, _protocol(ctx).protocol_id)
     hit = conditions[conditions["code"] == code]
@@ -297,17 +302,16 @@ def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
                        condition_id=slot["condition_id"])
         else:
             rec["condition_id"] = _condition_from_sheet(ctx, row)
-        if row["charger_log"]:
+        if _given(row["charger_log"]):
             log_raw = _read(base / row["charger_log"])
             if log_raw.path not in chargers:
                 chargers[log_raw.path] = (log_raw, parse_charger(log_raw))
             charged = chargers[log_raw.path][1].charge_for_experiment(log_raw.path)
-            if row["sheet_charged_mah"] is not None and pd.notna(row["sheet_charged_mah"]) \
-                    and abs(row["sheet_charged_mah"] - charged) > 1:
+            if _given(row["sheet_charged_mah"]) and abs(row["sheet_charged_mah"] - charged) > 1:
                 raise HopstudyError(f"{where}: charged_mah {row['sheet_charged_mah']:g} contradicts {log_raw.path}"
                                     f" ({charged:g} mAh)")
             rec.update(charger_path=log_raw.path, charger_sha256=log_raw.sha256, sheet_charged_mah=None)
-        if row["pot_log"]:
+        if _given(row["pot_log"]):
             pot_raw = _read(base / row["pot_log"])
             parse_header(pot_raw.data, pot_raw.path, exp)
             pots.append((pot_raw, exp))

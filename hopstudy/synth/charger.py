@@ -1,0 +1,114 @@
+"""Synthetic charger logs in the real formats: iCharger OpenFormat text and LogView CSV exports.
+
+A 4S LiPo recharge to the storage voltage: constant current until the pack reaches the target,
+then constant voltage with the current tapering; the capacity counter ends exactly at the
+requested mAh, so the charged amount is known.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hopstudy.ingest.icharger import checksum
+
+MODELS = {6: ("406DUO", "V2.19", "V2.01"), 8: ("4010DUO", "V3.10", "V1.1"), 10: ("308DUO", "V3.18", "V2.0")}
+
+
+@dataclass(frozen=True)
+class ChargeCurve:
+    time_s: np.ndarray
+    current_a: np.ndarray
+    capacity_mah: np.ndarray
+    pack_v: np.ndarray
+
+
+def charge_curve(charged_mah: int, rng: np.random.Generator, *, cells: int = 4, target_v: float = 15.4,
+                 current_a: float = 1.0) -> ChargeCurve:
+    """Per-second records of a CC/CV recharge ending at exactly `charged_mah` on the counter."""
+    tau_s = rng.uniform(40.0, 90.0)
+    cc_share = rng.uniform(0.55, 0.8)
+    cc_s = max(5.0, cc_share * charged_mah * 3.6 / current_a)
+    cv_mah_nominal = current_a * tau_s * (1 - np.exp(-3)) / 3.6
+    total_nominal = current_a * cc_s / 3.6 + cv_mah_nominal
+    scale = charged_mah / total_nominal if total_nominal > 0 else 1.0
+    cc_s *= scale
+    tau_s *= scale
+    lead = 3
+    n = lead + int(np.ceil(cc_s + 3 * tau_s)) + 1
+    t = np.arange(n, dtype=float)
+    tc = np.clip(t - lead, 0, None)
+    current = np.where(tc <= cc_s, current_a, current_a * np.exp(-(tc - cc_s) / max(tau_s, 1e-9)))
+    current[:lead] = 0.0
+    cum = np.concatenate([[0.0], np.cumsum(current[1:]) / 3.6])
+    cum *= charged_mah / cum[-1] if cum[-1] > 0 else 0.0
+    capacity = np.floor(cum + 1e-9).astype(np.int64)
+    capacity[-1] = charged_mah
+    start_v = target_v - rng.uniform(0.12, 0.3)
+    frac = np.clip(tc / cc_s, 0, 1) if cc_s > 0 else np.ones(n)
+    pack = start_v + (target_v - start_v) * np.sqrt(frac) + 0.03 * current / current_a * (tc <= cc_s)
+    pack = np.minimum(pack, target_v + 0.004)
+    pack[tc > cc_s] = target_v + rng.normal(0, 0.002, int((tc > cc_s).sum()))
+    return ChargeCurve(t, current, capacity, pack)
+
+
+def _record(fields: list[int]) -> bytes:
+    body = ("$" + ";".join(str(v) for v in fields) + ";").encode("ascii")
+    return body + str(checksum(body)).encode("ascii")
+
+
+def write_icharger(path: str | Path, charged_mah: int, *, seed: int, cell_slots: int = 6, channel: int = 1,
+                   header: str | None = "nul", crlf: bool = True, cells: int = 4, target_v: float = 15.4,
+                   finished_records: int = 0) -> float:
+    """Write an OpenFormat log of one recharge; returns the pack voltage at the end of the charge."""
+    rng = np.random.default_rng(seed)
+    curve = charge_curve(charged_mah, rng, cells=cells, target_v=target_v)
+    eol = b"\r\n" if crlf else b"\n"
+    lines: list[bytes] = []
+    if header is not None:
+        model, fw, hw = MODELS.get(cell_slots, MODELS[6])
+        sn = f"SN:{rng.integers(10**9, 10**10)}"
+        text = f"@Model:{model}; Fireware:{fw}; Hardware:{hw}; {sn}".encode("ascii")
+        lines += [text + (b"\x00" if header == "nul" else b""), b""]
+    temp = int(rng.integers(250, 300))
+    vin = int(rng.integers(23500, 27200))
+    balance = rng.normal(0, 2.0, cells)
+    for k in range(curve.time_s.size):
+        t_ms = int(curve.time_s[k] * 1000)
+        cell_mv = np.rint(curve.pack_v[k] * 1000 / cells + balance).astype(int)
+        cells_f = list(cell_mv) + [0] * (cell_slots - cells)
+        vbat = int(np.rint(curve.pack_v[k] * 1000))
+        lines.append(_record([channel, 1, t_ms, 1, 0, int(np.rint(curve.current_a[k] * 100)), vin, vbat,
+                              int(curve.capacity_mah[k]), temp + k // 60, 0] + [int(c) for c in cells_f]))
+        if k and k % 120 == 0:
+            ir = [int(v) for v in rng.integers(3, 9, cells)] + [0] * (cell_slots - cells)
+            lines.append(_record([channel, 128, t_ms, sum(ir)] + ir[: cell_slots - 2] + [int(rng.integers(20, 40))]))
+    end_v = float(np.rint(curve.pack_v[-1] * 1000)) / 1000.0
+    for j in range(finished_records):
+        t_ms = int((curve.time_s[-1] + 1 + j) * 1000)
+        lines.append(_record([channel, 6, t_ms, 1, 0, 0, vin, int(end_v * 1000), charged_mah, temp, 0]
+                             + [int(end_v * 1000 / cells)] * cells + [0] * (cell_slots - cells)))
+    Path(path).write_bytes(eol.join(lines) + eol)
+    return end_v
+
+
+def write_logview_csv(path: str | Path, charged_mah: int, *, seed: int, target_v: float = 15.4,
+                      every_s: int = 10) -> float:
+    """Write a LogView CSV export (German headers, decimal comma, CRLF); returns the end voltage."""
+    rng = np.random.default_rng(seed)
+    curve = charge_curve(charged_mah, rng, target_v=target_v)
+    idx = list(range(0, curve.time_s.size, every_s))
+    if idx[-1] != curve.time_s.size - 1:
+        idx.append(curve.time_s.size - 1)
+    rows = ["Zeit [s];Spannung [V];Strom [A];Ladung [mAh];Leistung [W];Energie [Wh]"]
+    energy = 0.0
+    for k in idx:
+        v, i = curve.pack_v[k], curve.current_a[k]
+        energy += v * i * every_s / 3600.0
+        cells = [f"{int(curve.time_s[k])}", f"{v:7.3f}", f"{i:7.3f}", f"{curve.capacity_mah[k]:7.3f}",
+                 f"{v * i:7.3f}", f"{energy:7.3f}"]
+        rows.append(";".join(c.replace(".", ",") for c in cells))
+    Path(path).write_bytes(("\r\n".join(rows) + "\r\n").encode("ascii"))
+    return float(f"{curve.pack_v[idx[-1]]:.3f}")
