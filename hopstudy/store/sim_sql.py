@@ -110,3 +110,17 @@ def save_calibration(wh, run_id: str, offsets: dict[float, float]) -> int:
                 [float(offset), float(offset), run_id, float(stiffness)])
             updated += before
     return updated
+
+
+def measured_ce_means(wh) -> dict[float, float]:
+    """Mean measured joules per jump of usable CE experiments, by extension stiffness (empty if none)."""
+    exists = wh.con.execute(
+        "SELECT count(*) FROM information_schema.tables WHERE table_name = 'experiments'").fetchone()[0]
+    if not exists:
+        return {}
+    rows = wh.con.execute(
+        "SELECT c.extension_stiffness_n_per_m, avg(e.joules_per_jump) FROM experiments e"
+        " JOIN conditions c USING (condition_id)"
+        " WHERE c.controller = 'CE' AND e.status = 'ok' AND e.joules_per_jump IS NOT NULL GROUP BY 1"
+    ).fetchall()
+    return {float(k): float(v) for k, v in rows}

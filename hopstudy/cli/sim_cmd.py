@@ -1,0 +1,69 @@
+"""Simulator commands: sweep and predict."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from hopstudy.cli.common import WarehouseOpt, app, out, stage
+
+
+@app.command()
+def sweep(
+    grid: Annotated[str, typer.Argument(help="Grid CSV (one point per row), or a built-in grid name: figure2.")],
+    out_path: Annotated[Path | None, typer.Option("--out", help="Results CSV (the grid's columns + results).")] = None,
+    mode: Annotated[str, typer.Option("--mode", help="paper (default) or published.")] = "paper",
+    dask: Annotated[
+        str | None, typer.Option("--dask", help="Run on a Dask distributed scheduler at this address.")
+    ] = None,
+    trajectory: Annotated[
+        int | None,
+        typer.Option("--trajectory", help="Instead of a sweep, write the trajectory of grid row N (1 = first) to --out."),
+    ] = None,
+    no_store: Annotated[bool, typer.Option("--no-store", help="Do not store results in the warehouse.")] = False,
+    warehouse: WarehouseOpt = None,
+) -> None:
+    """Simulate every point of a grid; results to --out and to the `predictions` table.
+
+    Example: hopstudy sweep grid.csv --out results.csv --mode paper
+    Example: hopstudy sweep figure2 --out fig2.csv --dask tcp://10.0.0.5:8786
+    Example: hopstudy sweep grid.csv --trajectory 1 --out jump1.csv
+    """
+    from hopstudy.sim.stage import sweep_file, trajectory_file
+    from hopstudy.store import Warehouse
+
+    if trajectory is not None:
+        path = stage(lambda: trajectory_file(grid, trajectory, out_path, mode))
+        out.print(f"trajectory of row {trajectory}: {path}")
+        return
+
+    def run():
+        if no_store:
+            return sweep_file(grid, out_path, None, mode, dask)
+        with Warehouse.open(warehouse) as wh:
+            return sweep_file(grid, out_path, wh, mode, dask)
+
+    res = stage(run)
+    out.print(f"sweep {res.run_id}: {res.n_points} points, {res.n_ok} ok ({mode} mode)"
+              + (f"; results: {res.out_path}" if res.out_path else "")
+              + ("; stored in predictions" if res.stored else ""))
+
+
+@app.command()
+def predict(
+    protocol: Annotated[Path, typer.Argument(help="Protocol TOML file.")],
+    mode: Annotated[str, typer.Option("--mode", help="paper (default) or published.")] = "paper",
+    figure2: Annotated[bool, typer.Option("--figure2", help="Also run the paper's Figure 2 sweep.")] = False,
+    dask: Annotated[str | None, typer.Option("--dask", help="Dask scheduler address.")] = None,
+    warehouse: WarehouseOpt = None,
+) -> None:
+    """Simulate the protocol's conditions (foot x stiffness x AD coefficient) and store the predictions.
+
+    Example: hopstudy predict protocols/roberts-koditschek-2021.toml --figure2
+    """
+    from hopstudy.sim.stage import predict_study
+
+    res = stage(lambda: predict_study(protocol, warehouse, mode, figure2, dask))
+    out.print(res.summary)
