@@ -8,6 +8,7 @@ line with its line number and reason; time comes from the board's `t_ms`, never 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numba
 import numpy as np
@@ -64,12 +65,10 @@ class PotLog:
     segment: np.ndarray
     seq: np.ndarray
     t_ms: np.ndarray
-    t_s: np.ndarray
     counts: np.ndarray
-    height_m: np.ndarray
-    com_m: np.ndarray
     mode: np.ndarray | None
     line_no: np.ndarray
+    segment_offset_s: np.ndarray
     damaged_line_no: np.ndarray
     damaged_reason: np.ndarray
     damaged_excerpt: list[str]
@@ -78,6 +77,20 @@ class PotLog:
     gap_t_after_s: np.ndarray
     gap_missing_packets: np.ndarray
     gap_damaged_lines: np.ndarray
+
+    @cached_property
+    def t_s(self) -> np.ndarray:
+        """Monotonic seconds: `t_ms / 1000` plus the segment's offset."""
+        return self.t_ms / 1000.0 + self.segment_offset_s[self.segment]
+
+    @cached_property
+    def height_m(self) -> np.ndarray:
+        """Height of the robot's top: `(counts - zero_counts) / counts_per_m`."""
+        return (self.counts - self.header.zero_counts) / self.header.counts_per_m
+
+    @cached_property
+    def com_m(self) -> np.ndarray:
+        return self.height_m + self.header.com_offset_m
 
     @property
     def n_samples(self) -> int:
@@ -324,7 +337,22 @@ def _sequence(seq, t_ms, status, nlines, per_ms, segment):
 
 
 @numba.njit(cache=True, nogil=True)
-def _gaps(seq, seg, good_line, t_s, out_seg, out_before, out_after, out_missing, out_damaged):
+def _compact(status, seq, t_ms, counts, mode, segment, nlines, o_seq, o_t, o_counts, o_mode, o_seg, o_line, o_idx):
+    n = 0
+    for i in range(nlines):
+        if status[i] == 0:
+            o_seq[n] = seq[i]
+            o_t[n] = t_ms[i]
+            o_counts[n] = counts[i]
+            o_mode[n] = mode[i]
+            o_seg[n] = segment[i]
+            o_idx[n] = i
+            n += 1
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
+def _gaps(seq, seg, t_ms, offsets, good_idx, out_seg, out_before, out_after, out_missing, out_damaged):
     ng = 0
     for i in range(1, seq.size):
         if seg[i] != seg[i - 1]:
@@ -332,24 +360,23 @@ def _gaps(seq, seg, good_line, t_s, out_seg, out_before, out_after, out_missing,
         ds = (seq[i] - seq[i - 1]) & 0xFFFF
         if ds > 1:
             out_seg[ng] = seg[i]
-            out_before[ng] = t_s[i - 1]
-            out_after[ng] = t_s[i]
+            out_before[ng] = t_ms[i - 1] / 1000.0 + offsets[seg[i]]
+            out_after[ng] = t_ms[i] / 1000.0 + offsets[seg[i]]
             out_missing[ng] = ds - 1
-            out_damaged[ng] = good_line[i] - good_line[i - 1] - 1
+            out_damaged[ng] = good_idx[i] - good_idx[i - 1] - 1
             ng += 1
     return ng
 
 
-def _segment_times(t_ms: np.ndarray, segment: np.ndarray) -> np.ndarray:
-    """`t_ms / 1000`, each segment after a reboot shifted by (last `t_s` before it + 1 ms)."""
-    t_s = t_ms / 1000.0
-    if segment.size == 0 or segment[-1] == 0:
-        return t_s
-    cuts = np.flatnonzero(np.diff(segment)) + 1
-    bounds = np.concatenate((cuts, [segment.size]))
-    for s in range(bounds.size - 1):
-        t_s[bounds[s]:bounds[s + 1]] += t_s[bounds[s] - 1] + REBOOT_STEP_S
-    return t_s
+def _segment_offsets(t_ms: np.ndarray, segment: np.ndarray) -> np.ndarray:
+    """Offset per segment: 0, then (previous segment's last `t_s` + 1 ms) after each reboot."""
+    n_seg = int(segment[-1]) + 1 if segment.size else 1
+    offsets = np.zeros(n_seg)
+    if n_seg > 1:
+        cuts = np.flatnonzero(np.diff(segment)) + 1
+        for k, first in enumerate(cuts, start=1):
+            offsets[k] = (t_ms[first - 1] / 1000.0 + offsets[k - 1]) + REBOOT_STEP_S
+    return offsets
 
 
 def read_pot_log(data: bytes, path: object = "<pot log>", experiment_id: str | None = None) -> PotLog:
@@ -367,42 +394,41 @@ def read_pot_log(data: bytes, path: object = "<pot log>", experiment_id: str | N
     ncols = 4 if header.has_mode else 3
     nlines = _scan(buf, ncols, seq, t_ms, counts, mode, status, starts) if cap else 0
     segment = np.zeros(cap, np.int64)
-    per_ms = header.rate_hz / 1000.0
     if nlines:
-        _sequence(seq, t_ms, status, nlines, per_ms, segment)
-    good = status == 0
+        _sequence(seq, t_ms, status, nlines, header.rate_hz / 1000.0, segment)
+    n_good = int(np.count_nonzero(status[:nlines] == 0))
+    g_seq, g_counts, g_seg, g_line = (np.empty(n_good, np.int32) for _ in range(4))
+    g_t, g_idx = np.empty(n_good, np.int64), np.empty(n_good, np.int64)
+    g_mode = np.empty(n_good, np.int16)
+    _compact(status, seq, t_ms, counts, mode, segment, nlines, g_seq, g_t, g_counts, g_mode, g_seg, g_line, g_idx)
     first_body_line = header.header_lines + 1
-    line_idx = np.flatnonzero(good)
-    bad_idx = np.flatnonzero(~good)
-    g_seq, g_t, g_counts, g_seg = seq[good], t_ms[good], counts[good], segment[good]
-    t_s = _segment_times(g_t, g_seg)
-    height = (g_counts - header.zero_counts) / header.counts_per_m
-    gap_cap = max(g_seq.size, 1)
-    out = [np.empty(gap_cap, t) for t in (np.int64, np.float64, np.float64, np.int64, np.int64)]
-    ng = _gaps(g_seq, g_seg, line_idx, t_s, *out) if g_seq.size else 0
+    g_line[:] = g_idx + first_body_line
+    offsets = _segment_offsets(g_t, g_seg)
+    gap_cap = max(n_good, 1)
+    out = [np.empty(gap_cap, t) for t in (np.int32, np.float64, np.float64, np.int64, np.int64)]
+    ng = _gaps(g_seq, g_seg, g_t, offsets, g_idx, *out) if n_good else 0
+    bad_idx = np.flatnonzero(status[:nlines] != 0)
     excerpts = []
     for i in bad_idx[:100000]:
-        s = int(starts[i])
-        e = data.find(b"\n", header.body_offset + s)
+        s = header.body_offset + int(starts[i])
+        e = data.find(b"\n", s)
         e = len(data) if e < 0 else e
-        excerpts.append(data[header.body_offset + s:min(e, header.body_offset + s + 80)].decode("ascii", "backslashreplace"))
+        excerpts.append(data[s:min(e, s + 80)].decode("ascii", "backslashreplace"))
     excerpts += [""] * (bad_idx.size - len(excerpts))
     return PotLog(
         header=header,
         lines_total=header.header_lines + nlines,
-        segment=g_seg.astype(np.int32),
-        seq=g_seq.astype(np.int32),
+        segment=g_seg,
+        seq=g_seq,
         t_ms=g_t,
-        t_s=t_s,
-        counts=g_counts.astype(np.int32),
-        height_m=height,
-        com_m=height + header.com_offset_m,
-        mode=mode[good].astype(np.int16) if header.has_mode else None,
-        line_no=(line_idx + first_body_line).astype(np.int32),
+        counts=g_counts,
+        mode=g_mode if header.has_mode else None,
+        line_no=g_line,
+        segment_offset_s=offsets,
         damaged_line_no=(bad_idx + first_body_line).astype(np.int64),
         damaged_reason=status[bad_idx].astype(np.int8),
         damaged_excerpt=excerpts,
-        gap_segment=out[0][:ng].astype(np.int32),
+        gap_segment=out[0][:ng],
         gap_t_before_s=out[1][:ng],
         gap_t_after_s=out[2][:ng],
         gap_missing_packets=out[3][:ng],

@@ -99,14 +99,19 @@ def pot_stored(wh: Warehouse, sha256: str) -> bool:
 
 
 def insert_pot_log(wh: Warehouse, sha256: str, path: str, pot: PotLog) -> None:
-    """One pot log: its header row, every sample (Arrow, one INSERT), its gaps."""
+    """One pot log: its header row, its segments, every sample (Arrow, one INSERT), its gaps."""
     h = pot.header
-    mode = (pa.array(pot.mode) if pot.mode is not None
-            else pa.nulls(pot.n_samples, pa.int16()))
+    mode = (pa.array(pot.mode) if pot.mode is not None else pa.nulls(pot.n_samples, pa.int16()))
     samples = pa.table({
         "segment": pa.array(pot.segment), "seq": pa.array(pot.seq), "t_ms": pa.array(pot.t_ms),
-        "t_s": pa.array(pot.t_s), "counts": pa.array(pot.counts), "height_m": pa.array(pot.height_m),
-        "com_m": pa.array(pot.com_m), "mode": mode, "line_no": pa.array(pot.line_no),
+        "counts": pa.array(pot.counts), "mode": mode, "line_no": pa.array(pot.line_no),
+    })
+    n_seg = pot.segment_offset_s.size if pot.n_samples else 0
+    firsts = np.searchsorted(pot.segment, np.arange(n_seg))
+    segments = pa.table({
+        "segment": pa.array(np.arange(n_seg, dtype=np.int32)), "offset_s": pa.array(pot.segment_offset_s[:n_seg]),
+        "first_line_no": pa.array(pot.line_no[firsts] if n_seg else np.array([], np.int32)),
+        "n_samples": pa.array(np.diff(np.append(firsts, pot.n_samples)).astype(np.int64)),
     })
     gaps = pa.table({
         "segment": pa.array(pot.gap_segment), "t_before_s": pa.array(pot.gap_t_before_s),
@@ -122,22 +127,18 @@ def insert_pot_log(wh: Warehouse, sha256: str, path: str, pot: PotLog) -> None:
          h.has_mode, pot.n_samples, pot.n_segments, pot.n_dropped_packets, pot.lines_total,
          pot.lines_damaged, h.header_lines],
     )
-    con.register("_pot_samples", samples)
-    con.register("_pot_gaps", gaps)
+    for name, table in (("_pot_samples", samples), ("_pot_segments", segments), ("_pot_gaps", gaps)):
+        con.register(name, table)
     try:
-        con.execute(
-            "INSERT INTO pot_samples SELECT ?, ?, segment, seq, t_ms, t_s, counts, height_m, com_m, mode, line_no"
-            " FROM _pot_samples",
-            [sha256, h.experiment_id],
-        )
-        con.execute(
-            "INSERT INTO pot_gaps SELECT ?, segment, t_before_s, t_after_s, missing_packets, damaged_lines"
-            " FROM _pot_gaps",
-            [sha256],
-        )
+        con.execute("INSERT INTO pot_sample_rows SELECT ?, segment, seq, t_ms, counts, mode, line_no"
+                    " FROM _pot_samples", [sha256])
+        con.execute("INSERT INTO pot_segments SELECT ?, segment, offset_s, first_line_no, n_samples"
+                    " FROM _pot_segments", [sha256])
+        con.execute("INSERT INTO pot_gaps SELECT ?, segment, t_before_s, t_after_s, missing_packets, damaged_lines"
+                    " FROM _pot_gaps", [sha256])
     finally:
-        con.unregister("_pot_samples")
-        con.unregister("_pot_gaps")
+        for name in ("_pot_samples", "_pot_segments", "_pot_gaps"):
+            con.unregister(name)
 
 
 def current_pot_log(wh: Warehouse, path: str) -> dict | None:

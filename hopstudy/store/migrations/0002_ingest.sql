@@ -44,19 +44,35 @@ CREATE TABLE pot_logs (
     ingested_at TIMESTAMPTZ NOT NULL DEFAULT now()
 );
 
-CREATE TABLE pot_samples (
+-- Samples as read (compact); the contract view `pot_samples` adds experiment_id, t_s, height_m and
+-- com_m from the log's header and its per-segment time offsets.
+CREATE TABLE pot_sample_rows (
     source_sha256 TEXT NOT NULL,
-    experiment_id TEXT,
     segment INTEGER NOT NULL,
     seq INTEGER NOT NULL,
     t_ms BIGINT NOT NULL,
-    t_s DOUBLE NOT NULL,
     counts INTEGER NOT NULL,
-    height_m DOUBLE NOT NULL,
-    com_m DOUBLE NOT NULL,
     mode SMALLINT,
     line_no INTEGER NOT NULL
 );
+
+-- t_s = t_ms / 1000 + offset_s: 0 for segment 0; after a reboot, the previous segment's last t_s + 1 ms.
+CREATE TABLE pot_segments (
+    source_sha256 TEXT NOT NULL,
+    segment INTEGER NOT NULL,
+    offset_s DOUBLE NOT NULL,
+    first_line_no INTEGER NOT NULL,
+    n_samples BIGINT NOT NULL
+);
+
+CREATE VIEW pot_samples AS
+SELECT s.source_sha256, l.experiment_id, s.segment, s.seq, s.t_ms, s.t_ms / 1000.0 + g.offset_s AS t_s, s.counts,
+       (s.counts - l.zero_counts) / l.counts_per_m AS height_m,
+       (s.counts - l.zero_counts) / l.counts_per_m + l.com_offset_m AS com_m,
+       s.mode, s.line_no
+FROM pot_sample_rows s
+JOIN (SELECT DISTINCT ON (source_sha256) * FROM pot_logs) l ON l.source_sha256 = s.source_sha256
+JOIN pot_segments g ON g.source_sha256 = s.source_sha256 AND g.segment = s.segment;
 
 CREATE TABLE pot_gaps (
     source_sha256 TEXT NOT NULL,
