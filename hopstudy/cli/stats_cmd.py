@@ -1,0 +1,35 @@
+"""Command of the analysis stage: `hopstudy analyze`."""
+
+from __future__ import annotations
+
+from hopstudy.cli.common import WarehouseOpt, app, out, stage
+
+
+@app.command()
+def analyze(warehouse: WarehouseOpt = None) -> None:
+    """Compute the paper's tables 1-5, the checks beside them and the whole-design models from the
+    accepted data, into the warehouse's result tables (query them with `hopstudy sql`).
+
+    Example: hopstudy analyze --warehouse warehouse/hopstudy.duckdb
+    """
+    from hopstudy.analysis import analyze as run_analysis
+    from hopstudy.store.db import Warehouse
+
+    def run():
+        with Warehouse.open(warehouse) as wh:
+            return run_analysis(wh)
+
+    report = stage(run)
+    out.print(f"analysis run {report.analysis_run_id} (protocol {report.protocol_id}, alpha {report.alpha:g},"
+              f" {report.two_sample_procedure}) in {report.elapsed_s:.2f} s")
+    out.print(f"inputs: {report.n_experiments_used} experiments used, {report.n_experiments_excluded} excluded,"
+              f" {report.n_jumps_used} accepted jumps; input hash {report.input_hash[:12]}")
+    for name, rows in report.table_rows.items():
+        notes = report.note_rows[name]
+        flag = " (exploratory)" if name in report.exploratory_tables else ""
+        out.print(f"  {name}: {rows} rows" + (f", {notes} with a note" if notes else "") + flag)
+    for r in report.tables["table4_savings"].itertuples():
+        if r.savings_pct == r.savings_pct:
+            ci = (f" [{r.ci_low_pct:.1f}, {r.ci_high_pct:.1f}]" if r.ci_low_pct == r.ci_low_pct else "")
+            out.print(f"  savings {r.foot_radius_m:g} m, {r.extension_stiffness_n_per_m:g} N/m:"
+                      f" {r.savings_pct:.1f} %{ci}, p = {r.p_value:.3g} ({r.test})")
