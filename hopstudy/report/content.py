@@ -7,6 +7,7 @@ stored: run `hopstudy predict PROTOCOL`") and a caveat at the top of the report.
 from __future__ import annotations
 
 import json
+import os
 import re
 from datetime import datetime
 from typing import Any
@@ -279,17 +280,20 @@ def _savings_tables(tables: dict[str, pd.DataFrame | None], alpha: float) -> dic
                         caption="The same savings, AD coefficient by AD coefficient.")
     pw = tables.get("power_analysis")
     if pw is not None and not pw.empty:
-        pw = pw.sort_values(["comparison", "foot_radius_m", "extension_stiffness_n_per_m", "savings_pct"])
+        if "comparison" in pw.columns and (pw["comparison"] == "ad_pooled").any():
+            pw = pw[pw["comparison"] == "ad_pooled"]
+        pw = pw.sort_values(["foot_radius_m", "extension_stiffness_n_per_m", "savings_pct"])
     power = build_table("power", "Power and sample size", pw,
-                        [("comparison", "comparison", T), ("foot_radius_m", "foot", FOOT),
+                        [("foot_radius_m", "foot", FOOT),
                          ("extension_stiffness_n_per_m", "stiffness", K), ("savings_pct", "savings to detect (%)", F1),
                          ("sd_ce", "SD CE (J)", F2), ("sd_ad", "SD AD (J)", F2), ("effect_size_d", "d", F2),
                          ("n_per_condition_needed", "n per condition for 80%", I), ("n_ce", "n CE run", I),
                          ("n_ad", "n AD run", I), ("achieved_power", "power this study had", F2),
                          ("observed_savings_pct", "observed (%)", F1)], missing=NOT_ANALYSED,
-                        caption="From the measured variances: the power this study had, and how many experiments per "
+                        caption="From the measured variances, for AD pooled against CE: how many experiments per "
                                 "condition would detect a given saving with 80% power (two-sided Welch test at the "
-                                "protocol's alpha), so the next study is planned rather than guessed.")
+                                "protocol's alpha), and the power this study had, so the next study is planned "
+                                "rather than guessed. Per-AD-coefficient power is in the warehouse's power_analysis.")
     return {"table4": t4, "savings_by_ad": by_ad, "power": power}
 
 
@@ -541,12 +545,23 @@ def _trajectories(proto: dict | None, mode: str | None) -> dict:
 def _provenance(wh, known: set[str], plan: dict | None, proto: dict | None, now: datetime,
                 analysis_runs: pd.DataFrame | None) -> dict:
     raw = report_sql.raw_files(wh, known)
+    root = ""
+    if raw is not None and not raw.empty:
+        try:
+            root = os.path.commonpath([os.path.dirname(p) for p in raw["path"]])
+        except ValueError:
+            root = ""
+        if root and root != os.sep:
+            raw = raw.assign(path=[os.path.relpath(p, root) for p in raw["path"]])
+        else:
+            root = ""
     table = build_table(
         "raw_files", "Raw files", raw,
         [("path", "file", T), ("kind", "kind", T), ("bytes", "bytes", I), ("lines_total", "lines", I),
          ("lines_damaged", "damaged", I), ("status", "status", T), ("sha256", "SHA-256", T)],
         caption="Every raw file version ingested, with the SHA-256 of its bytes: each number in this report "
-                "traces back to these files.", missing="No raw files ingested yet.")
+                "traces back to these files" + (f" (paths relative to {root})." if root else "."),
+        missing="No raw files ingested yet.")
     last = None
     if analysis_runs is not None and not analysis_runs.empty:
         col = next((c for c in ("finished_at", "created_at", "computed_at", "started_at") if c in analysis_runs), None)

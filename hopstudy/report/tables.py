@@ -108,6 +108,7 @@ class Table:
     note: str = ""
     missing: str = ""
     truncated: int = 0
+    footnotes: list[tuple[int, str]] = field(default_factory=list)
 
 
 def build_table(key: str, title: str, df: pd.DataFrame | None, spec: Sequence[tuple[str, str, Callable]],
@@ -118,15 +119,25 @@ def build_table(key: str, title: str, df: pd.DataFrame | None, spec: Sequence[tu
     if df is None or df.empty:
         return Table(key, title, caption, [], [], missing=missing or "Not computed yet.", note=note)
     cols = [(c, h, f) for c, h, f in spec if c in df.columns]
-    if "note" in df.columns and df["note"].notna().any() and "note" not in [c for c, _, _ in cols]:
-        cols.append(("note", "note", T))
     shown = df if limit is None else df.head(limit)
     rows = [[f(r[c]) for c, _, f in cols] for _, r in shown.iterrows()]
+    footnotes: dict[str, int] = {}
+    if "note" in shown.columns and shown["note"].notna().any():
+        marks = []
+        for text in shown["note"]:
+            if _is_missing(text) or not str(text).strip():
+                marks.append("")
+                continue
+            number = footnotes.setdefault(str(text).strip(), len(footnotes) + 1)
+            marks.append(str(number))
+        for row, mark in zip(rows, marks):
+            row.append(mark)
+        cols.append(("note", "note", T))
     sig = []
     if alpha is not None and p_column in df.columns:
         sig = [(not _is_missing(p)) and float(p) < alpha for p in shown[p_column]]
     return Table(key, title, caption, [h for _, h, _ in cols], rows, sig, note=note,
-                 truncated=max(0, len(df) - len(shown)))
+                 truncated=max(0, len(df) - len(shown)), footnotes=[(n, t) for t, n in footnotes.items()])
 
 
 def sort_design(df: pd.DataFrame | None) -> pd.DataFrame | None:

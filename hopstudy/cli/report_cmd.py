@@ -1,0 +1,68 @@
+"""Report and demo commands."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from hopstudy.cli.common import WarehouseOpt, app, out, stage
+
+
+@app.command()
+def report(
+    fmt: Annotated[str, typer.Option("--format", help="html, pdf or both, comma separated.")] = "html,pdf",
+    out_dir: Annotated[Path, typer.Option("--out", help="Folder for the report files.")] = Path("reports"),
+    warehouse: WarehouseOpt = None,
+) -> None:
+    """Write the study report (self-contained HTML and a PDF of the same content); prints the paths.
+
+    Example: hopstudy report --format html,pdf --out reports
+    """
+    from hopstudy.report import build_report
+    from hopstudy.store import Warehouse
+
+    def run():
+        with Warehouse.open(warehouse) as wh:
+            return build_report(wh, formats=fmt, out_dir=out_dir)
+
+    result = stage(run)
+    for caveat in result.caveats:
+        out.print(f"note: {caveat}", markup=False)
+    if result.html is not None:
+        out.print(f"report (HTML): {result.html}  [{result.html_s:.1f} s]", markup=False)
+    if result.pdf is not None:
+        out.print(f"report (PDF): {result.pdf}  [{result.pdf_s:.1f} s]", markup=False)
+
+
+@app.command()
+def demo(
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the plan and of the synthetic study.")] = 2021,
+    small: Annotated[bool, typer.Option("--small", help="A small study (fewer experiments and pot logs), for tests.")]
+    = False,
+    workdir: Annotated[Path, typer.Option("--dir", help="Where raw/, warehouse/ and reports/ go.")] = Path("."),
+    warehouse: WarehouseOpt = None,
+) -> None:
+    """Run the whole pipeline on a synthetic study, from nothing to the report; prints the report's paths.
+
+    Re-running starts fresh: the demo rebuilds raw/demo/SEED/, its warehouse (warehouse/demo-SEED.duckdb
+    unless --warehouse) and its report; it never overwrites a warehouse it did not make.
+
+    Example: hopstudy demo
+    Example: hopstudy demo --small --seed 7
+    """
+    from hopstudy.demo import run_demo
+
+    result = stage(lambda: run_demo(workdir, warehouse=warehouse, seed=seed, size="small" if small else "full",
+                                    progress=True))
+    out.print(f"demo study: {result.n_experiments} experiments, {result.n_raw_files} raw files in {result.raw_dir},"
+              f" {result.n_jumps} jumps ({result.n_accepted} accepted, {result.n_rejected} rejected)", markup=False)
+    for line in result.summary:
+        out.print(f"  {line}", markup=False)
+    out.print(f"warehouse: {result.warehouse}", markup=False)
+    out.print(f"total {sum(result.timings_s.values()):.0f} s", markup=False)
+    if result.report_html is not None:
+        out.print(f"report (HTML): {result.report_html}", markup=False)
+    if result.report_pdf is not None:
+        out.print(f"report (PDF): {result.report_pdf}", markup=False)

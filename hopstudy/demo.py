@@ -1,0 +1,276 @@
+"""The whole pipeline on a synthetic study, from nothing to a finished report, in one call.
+
+`run_demo` plans the paper's study, writes a synthetic study from the plan in the real raw formats
+(sheet, charger logs, passive-draw calibration, string-pot logs with damage) under
+`raw/demo/<seed>/`, ingests it, segments the jumps and reviews them automatically (unflagged jumps
+accepted, flagged ones rejected with their flags as the reason, both recorded as decided by
+"hopstudy demo"), runs the simulator (the protocol's conditions and a Figure 2 sweep), analyses and
+writes the report.
+
+Re-running starts fresh: the demo's own folder `raw/demo/<seed>/`, its warehouse (default
+`warehouse/demo-<seed>.duckdb`) and its report are rebuilt. A warehouse the demo did not create is
+never overwritten.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from hopstudy.errors import HopstudyError
+
+PROTOCOL_NAME = "roberts-koditschek-2021.toml"
+DEMO_BY = "hopstudy demo"
+SIZES = ("full", "small")
+MARKER = "demo.json"
+
+
+@dataclass(frozen=True)
+class DemoSize:
+    """How big a synthetic study to run: plan shape, pot logs, sweep."""
+
+    days: int
+    per_day: int
+    min_per_condition: int | None
+    pot_duration_s: float
+    pot_every: int
+    sweep_ad_step_kg_per_s: float
+    sweep_ground_scalings: int
+
+
+FULL = DemoSize(days=25, per_day=12, min_per_condition=None, pot_duration_s=215.0, pot_every=1,
+                sweep_ad_step_kg_per_s=80.0, sweep_ground_scalings=5)
+SMALL = DemoSize(days=6, per_day=8, min_per_condition=2, pot_duration_s=215.0, pot_every=6,
+                 sweep_ad_step_kg_per_s=240.0, sweep_ground_scalings=1)
+
+
+@dataclass(frozen=True)
+class DemoResult:
+    """What the demo did: where everything went, the report's paths, key numbers and step timings."""
+
+    workdir: Path
+    warehouse: Path
+    raw_dir: Path
+    report_html: Path | None
+    report_pdf: Path | None
+    plan_id: str
+    n_experiments: int
+    n_raw_files: int
+    n_jumps: int
+    n_accepted: int
+    n_rejected: int
+    savings: pd.DataFrame = field(repr=False)
+    timings_s: dict[str, float] = field(default_factory=dict)
+    summary: tuple[str, ...] = ()
+
+
+def find_protocol(workdir: Path) -> Path:
+    """The paper's protocol file: under the working directory's `protocols/`, else beside the package."""
+    import hopstudy
+
+    candidates = [workdir / "protocols" / PROTOCOL_NAME, Path.cwd() / "protocols" / PROTOCOL_NAME,
+                  Path(hopstudy.__file__).resolve().parent.parent / "protocols" / PROTOCOL_NAME,
+                  Path(hopstudy.__file__).resolve().parent / "data" / PROTOCOL_NAME]
+    for c in candidates:
+        if c.is_file():
+            return c
+    raise HopstudyError(f"{PROTOCOL_NAME}: not found under ./protocols or beside the hopstudy package")
+
+
+def _prepare(workdir: Path, warehouse: Path | None, seed: int) -> tuple[Path, Path]:
+    """Clear the demo's previous output (its raw folder and its own warehouse) and return both paths."""
+    raw_dir = workdir / "raw" / "demo" / str(seed)
+    wh_path = Path(warehouse) if warehouse is not None else workdir / "warehouse" / f"demo-{seed}.duckdb"
+    if not wh_path.is_absolute():
+        wh_path = workdir / wh_path
+    marker = raw_dir / MARKER
+    owned = None
+    if marker.is_file():
+        try:
+            owned = json.loads(marker.read_text(encoding="utf-8")).get("warehouse")
+        except (OSError, ValueError):
+            owned = None
+    if wh_path.exists() and owned != str(wh_path.resolve()):
+        raise HopstudyError(f"{wh_path}: exists and was not made by this demo; the demo starts from an empty "
+                            "warehouse (choose another --warehouse or remove that file)")
+    if raw_dir.exists():
+        shutil.rmtree(raw_dir)
+    for p in (wh_path, wh_path.with_name(wh_path.name + ".wal")):
+        if p.exists():
+            p.unlink()
+    raw_dir.mkdir(parents=True)
+    wh_path.parent.mkdir(parents=True, exist_ok=True)
+    marker.write_text(json.dumps({"warehouse": str(wh_path.resolve()), "seed": seed}), encoding="utf-8")
+    return raw_dir, wh_path
+
+
+def sweep_grid(size: DemoSize) -> pd.DataFrame:
+    """A modest Figure 2 sweep: every foot and stiffness of the paper's grid, fewer AD steps."""
+    from hopstudy.sim.sweep import FIGURE2_GROUND_SCALES, figure2_grid
+
+    grid = figure2_grid()
+    ad = grid["ad_coefficient_kg_per_s"]
+    keep = (ad % size.sweep_ad_step_kg_per_s).abs() < 1e-9
+    scales = FIGURE2_GROUND_SCALES[: size.sweep_ground_scalings]
+    keep &= pd.Series([(a, b) in scales for a, b in zip(grid["kg_scale"], grid["bg_scale"])], index=grid.index)
+    return grid[keep].reset_index(drop=True)
+
+
+class _Steps:
+    """Progress of the demo's steps on a rich console (or silent)."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+        self.timings: dict[str, float] = {}
+        self.console = None
+        if enabled:
+            from rich.console import Console
+
+            self.console = Console(stderr=True, highlight=False)
+
+    @contextmanager
+    def step(self, key: str, text: str) -> Iterator[Callable[[str], None]]:
+        t0 = time.perf_counter()
+        detail: list[str] = []
+        if self.console is not None:
+            with self.console.status(f"[bold]{text}[/bold] ...", spinner="dots"):
+                yield detail.append
+        else:
+            yield detail.append
+        dt = time.perf_counter() - t0
+        self.timings[key] = dt
+        if self.console is not None:
+            extra = f" [dim]({'; '.join(detail)})[/dim]" if detail else ""
+            self.console.print(f"[green]\u2713[/green] {text} [dim]{dt:.1f} s[/dim]{extra}")
+
+
+def _flag_reason(flags) -> str:
+    if flags is None:
+        return "flagged"
+    if isinstance(flags, (list, tuple)):
+        return ", ".join(str(f) for f in flags) or "flagged"
+    return str(flags) or "flagged"
+
+
+def _review(wh) -> tuple[int, int]:
+    """Accept the unflagged pending jumps and reject each flagged one with its flags as the reason."""
+    from hopstudy.review import decisions
+    from hopstudy.store import report_sql
+
+    accepted = decisions.accept_unflagged(wh, DEMO_BY)
+    rejected = 0
+    for jump_id, flags in report_sql.pending_flagged_jumps(wh):
+        decisions.reject(wh, jump_id, DEMO_BY, f"automatic flags: {_flag_reason(flags)}", method="manual")
+        rejected += 1
+    return accepted.n_accepted, rejected
+
+
+def _calibrate(wh, predictions: pd.DataFrame) -> dict[float, float]:
+    """Store the paper's per-stiffness calibration offsets (measured CE mean minus simulated CE)."""
+    from hopstudy.sim.sweep import calibration_offsets
+    from hopstudy.store import report_sql, sim_sql
+
+    energy = report_sql.energy_by_condition(wh, report_sql.relations(wh))
+    if energy is None or energy.empty:
+        return {}
+    ce = energy[energy["controller"] == "CE"]
+    means = ce.groupby("extension_stiffness_n_per_m")["mean_joules_per_jump"].mean().to_dict()
+    offsets = calibration_offsets(predictions, means)
+    sim_sql.save_calibration(wh, str(predictions["run_id"].iloc[0]), offsets)
+    return offsets
+
+
+def _summary(result_tables: dict[str, pd.DataFrame]) -> tuple[pd.DataFrame, tuple[str, ...]]:
+    t4 = result_tables.get("table4_savings")
+    if t4 is None or t4.empty:
+        return pd.DataFrame(), ("no savings table computed",)
+    t4 = t4.sort_values(["foot_radius_m", "extension_stiffness_n_per_m"]).reset_index(drop=True)
+    lines = []
+    for r in t4.itertuples():
+        ci = (f" (95% CI {r.ci_low_pct:.1f} to {r.ci_high_pct:.1f})"
+              if pd.notna(getattr(r, "ci_low_pct", None)) else "")
+        lines.append(f"foot {r.foot_radius_m * 1000:.0f} mm, {r.extension_stiffness_n_per_m:.0f} N/m: "
+                     f"CE {r.mean_ce:.1f} J, AD {r.mean_ad:.1f} J per jump, savings {r.savings_pct:.1f} %{ci}")
+    t1 = result_tables.get("table1_anova")
+    if t1 is not None and not t1.empty:
+        lines.append(f"AD coefficient ANOVA (Table 1): p = {t1['p_value'].min():.2f} to {t1['p_value'].max():.2f}")
+    h = result_tables.get("heights_vs_ce")
+    if h is not None and not h.empty:
+        lines.append(f"apex height AD - CE: {h['diff_mm'].min():+.1f} to {h['diff_mm'].max():+.1f} mm")
+    cols = [c for c in ("foot_radius_m", "extension_stiffness_n_per_m", "mean_ce", "mean_ad", "savings_pct",
+                        "ci_low_pct", "ci_high_pct") if c in t4.columns]
+    return t4[cols], tuple(lines)
+
+
+def run_demo(workdir: str | Path = ".", warehouse: str | Path | None = None, seed: int = 2021,
+             size: str = "full", progress: bool = True, formats: tuple[str, ...] = ("html", "pdf")) -> DemoResult:
+    """Plan, synthesise, ingest, segment, review, predict, analyse and report a study; returns where
+    it all went and the key numbers. `size='small'` is a few-minute-free version for tests."""
+    from hopstudy.analysis import analyze
+    from hopstudy.ingest.stage import ingest_paths
+    from hopstudy.jumps import segment_all
+    from hopstudy.plan import make_plan, store_plan
+    from hopstudy.protocol import load_protocol
+    from hopstudy.report import build_report
+    from hopstudy.runsheet import write_run_sheet
+    from hopstudy.sim.sweep import predict_protocol, run_sweep
+    from hopstudy.store import Warehouse, report_sql, sim_sql
+    from hopstudy.synth.study import write_study
+
+    if size not in SIZES:
+        raise HopstudyError(f"demo: size must be 'full' or 'small', not {size!r}")
+    shape = FULL if size == "full" else SMALL
+    work = Path(workdir).resolve()
+    steps = _Steps(progress)
+    protocol_path = find_protocol(work)
+    protocol = load_protocol(protocol_path)
+    if shape.min_per_condition is not None:
+        schedule = protocol.schedule.model_copy(update={"min_experiments_per_condition": shape.min_per_condition})
+        protocol = protocol.model_copy(update={"schedule": schedule})
+    raw_dir, wh_path = _prepare(work, Path(warehouse) if warehouse is not None else None, seed)
+
+    with Warehouse.open(wh_path) as wh:
+        with steps.step("plan", f"Plan {shape.days} days x {shape.per_day} experiments (seed {seed})") as note:
+            plan = make_plan(protocol, shape.days, shape.per_day, "auto", seed)
+            store_plan(wh, protocol, plan, str(protocol_path))
+            write_run_sheet(plan, protocol, work / "reports" / "run-sheets" / f"demo-{seed}")
+            note(f"{len(plan.slots)} experiments, {len(protocol.conditions())} conditions")
+        with steps.step("synth", f"Write the synthetic study to {raw_dir.relative_to(work)}") as note:
+            truth = write_study(raw_dir, plan, protocol, seed, pot_duration_s=shape.pot_duration_s,
+                                pot_every=shape.pot_every)
+            note(f"{len(truth.pot_truths)} pot logs of {shape.pot_duration_s:g} s")
+        with steps.step("ingest", "Ingest sheet, charger logs, passive draw and pot logs") as note:
+            ingested = ingest_paths(wh, [raw_dir], protocol=protocol)
+            note(f"{len(ingested.files)} files")
+        with steps.step("jumps", "Segment and flag the jumps") as note:
+            segment_all(wh, protocol)
+        with steps.step("review", f"Review the jumps automatically (as '{DEMO_BY}')") as note:
+            n_acc, n_rej = _review(wh)
+            note(f"{n_acc} accepted, {n_rej} rejected")
+        with steps.step("predict", "Simulate the protocol's conditions and a Figure 2 sweep") as note:
+            pred = predict_protocol(protocol, wh, mode="paper", progress=False)
+            grid = sweep_grid(shape)
+            sweep = run_sweep(grid, mode="paper", progress=False, detail=True)
+            sim_sql.save_predictions(wh, sweep, run_id=f"demo-{seed}-figure2", sweep_name="figure2", mode="paper")
+            offsets = _calibrate(wh, pred)
+            note(f"{len(pred)} conditions, {len(grid)} sweep points; offsets "
+                 + ", ".join(f"{k:.0f} N/m {v:+.1f} J" for k, v in sorted(offsets.items())))
+        with steps.step("analyze", "Analyse (tables 1-5, heights, models, power)") as note:
+            analysis = analyze(wh, protocol)
+            note(f"{analysis.n_experiments_used} experiments, {analysis.n_jumps_used} jumps")
+        with steps.step("report", "Write the report") as note:
+            report = build_report(wh, formats=formats, out_dir=work / "reports", stem=f"demo-{seed}-report")
+            note(", ".join(p.name for p in report.paths))
+        counts = report_sql.demo_counts(wh)
+    savings, lines = _summary(dict(analysis.tables))
+    return DemoResult(workdir=work, warehouse=wh_path, raw_dir=raw_dir, report_html=report.html,
+                      report_pdf=report.pdf, plan_id=plan.plan_id, n_experiments=counts["experiments"],
+                      n_raw_files=counts["raw_files"], n_jumps=counts["jumps"], n_accepted=counts["accepted"],
+                      n_rejected=counts["rejected"], savings=savings, timings_s=dict(steps.timings), summary=lines)

@@ -1,0 +1,73 @@
+"""The demo: from an empty folder to a finished report in one command, and again in the same folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import duckdb
+import pytest
+from report_support import SEED, small_demo
+
+from hopstudy.errors import HopstudyError
+
+
+def test_small_demo_from_nothing_ends_with_report_paths():
+    run = small_demo()
+    assert run.returncode == 0, run.stderr[-2000:]
+    lines = run.stdout.strip().splitlines()
+    assert lines[-2] == f"report (HTML): {run.html}"
+    assert lines[-1] == f"report (PDF): {run.pdf}"
+    assert run.html.stat().st_size > 50_000 and run.pdf.read_bytes()[:5] == b"%PDF-"
+    assert "savings" in run.stdout and "foot 38 mm" in run.stdout
+    assert (run.workdir / "raw" / "demo" / str(SEED) / "sheet.csv").is_file()
+    con = duckdb.connect(str(run.warehouse), read_only=True)
+    try:
+        planned = con.execute("SELECT count(*) FROM plan_slots").fetchone()[0]
+        ran = con.execute("SELECT count(DISTINCT experiment_id) FROM experiments").fetchone()[0]
+        assert planned == ran > 0
+        kinds = dict(con.execute("SELECT kind, count(*) FROM raw_files GROUP BY 1").fetchall())
+        assert set(kinds) == {"sheet", "charger", "passive", "pot"}
+        who = con.execute("SELECT DISTINCT decided_by FROM jumps WHERE decision <> 'pending'").fetchall()
+        assert who == [("hopstudy demo",)]
+        pending = con.execute("SELECT count(*) FROM jumps WHERE decision = 'pending'").fetchone()[0]
+        assert pending == 0
+        flagged_accepted = con.execute(
+            "SELECT count(*) FROM jumps WHERE decision = 'accepted' AND coalesce(auto_flags, '') <> ''").fetchone()[0]
+        assert flagged_accepted == 0
+        sweeps = dict(con.execute("SELECT sweep_name, count(*) FROM predictions GROUP BY 1").fetchall())
+        assert sweeps.get("figure2", 0) > 0 and any(k.startswith("protocol:") for k in sweeps)
+        assert con.execute("SELECT count(*) FROM predictions WHERE calibrated_joules IS NOT NULL").fetchone()[0] > 0
+        assert con.execute("SELECT count(*) FROM table4_savings").fetchone()[0] == 4
+    finally:
+        con.close()
+
+
+def test_demo_rerun_in_the_same_folder_starts_fresh():
+    from hopstudy.demo import run_demo
+
+    run = small_demo()
+    assert run.returncode == 0, run.stderr[-2000:]
+    leftover = run.workdir / "raw" / "demo" / str(SEED) / "leftover.txt"
+    leftover.write_text("from the previous run")
+    result = run_demo(run.workdir, seed=SEED, size="small", progress=False, formats=("html",))
+    assert not leftover.exists()
+    assert result.report_html == run.html and result.report_pdf is None
+    con = duckdb.connect(str(result.warehouse), read_only=True)
+    try:
+        assert con.execute("SELECT count(*) FROM plans").fetchone()[0] == 1
+        n = con.execute("SELECT count(*) FROM experiments").fetchone()[0]
+    finally:
+        con.close()
+    assert n == result.n_experiments
+    assert result.n_accepted + result.n_rejected == result.n_jumps > 0
+
+
+def test_demo_never_overwrites_a_warehouse_it_did_not_make(tmp_path: Path):
+    from hopstudy.demo import run_demo
+
+    foreign = tmp_path / "lab.duckdb"
+    duckdb.connect(str(foreign)).close()
+    before = foreign.read_bytes()
+    with pytest.raises(HopstudyError, match="was not made by this demo"):
+        run_demo(tmp_path, warehouse=foreign, seed=3, size="small", progress=False)
+    assert foreign.read_bytes() == before

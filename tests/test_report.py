@@ -1,0 +1,129 @@
+"""The report: a self-contained HTML page that renders every figure in a real browser without the
+network, a PDF with the same sections, and plain words where a stage has not run."""
+
+from __future__ import annotations
+
+import io
+import re
+from pathlib import Path
+
+import pytest
+from chromium_support import launch_chromium, require_chromium
+from conftest import PROTOCOL_PATH, run_cli
+from report_support import small_demo
+
+FIGURES = ("fig4-energy", "fig5-apex", "fig2-sweep", "fig8-trajectory", "fig1-ground-power", "fig-passive-draw",
+           "fig-predictions")
+
+
+def _headings(html: str) -> list[str]:
+    return [re.sub(r"<[^>]+>", "", h).strip() for h in re.findall(r"<h2[^>]*>(.*?)</h2>", html, flags=re.DOTALL)]
+
+
+def test_html_renders_every_figure_offline_in_chromium():
+    from PIL import Image, ImageStat
+
+    path = require_chromium()
+    run = small_demo()
+    assert run.returncode == 0, run.stderr[-2000:]
+    html = run.html.read_text(encoding="utf-8")
+    assert not re.search(r"""(src|href)=["'](https?:)?//""", html)
+    from playwright.sync_api import sync_playwright
+
+    outside: list[str] = []
+
+    def guard(route):
+        if route.request.url.startswith(("file:", "data:", "about:")):
+            route.continue_()
+        else:
+            outside.append(route.request.url)
+            route.abort()
+
+    with sync_playwright() as p:
+        browser = launch_chromium(p, path)
+        try:
+            page = browser.new_page(viewport={"width": 1000, "height": 1400})
+            page.route("**/*", guard)
+            page.goto(run.html.as_uri(), wait_until="load")
+            assert page.title().endswith("hopstudy report")
+            for name in FIGURES:
+                figure = page.locator(f'svg[data-figure="{name}"]')
+                assert figure.count() == 1, name
+                box = figure.bounding_box()
+                assert box and box["width"] > 400 and box["height"] > 150, (name, box)
+                image = Image.open(io.BytesIO(figure.screenshot())).convert("L")
+                spread = ImageStat.Stat(image).stddev[0]
+                assert spread > 12, f"{name} looks blank (pixel SD {spread:.1f})"
+                assert "No measurements yet" not in figure.inner_html()
+        finally:
+            browser.close()
+    assert outside == []
+
+
+def test_pdf_has_the_same_sections_as_the_html():
+    from pypdf import PdfReader
+
+    run = small_demo()
+    assert run.returncode == 0, run.stderr[-2000:]
+    headings = _headings(run.html.read_text(encoding="utf-8"))
+    assert len(headings) == 11 and headings[0] == "Study and protocol" and headings[-1] == "Provenance"
+    reader = PdfReader(str(run.pdf))
+    text = re.sub(r"\s+", " ", " ".join(page.extract_text() or "" for page in reader.pages))
+    for heading in headings:
+        assert heading in text, heading
+    for anchor in ("Table 1.", "Table 3.", "Table 5.", "Figure 4.", "Figure 1.", "15.4 V", "SHA-256"):
+        assert anchor in text, anchor
+    positions = [text.index(h) for h in headings]
+    assert positions == sorted(positions)
+
+
+def test_report_says_plainly_what_has_not_been_computed(tmp_path: Path):
+    from hopstudy.plan import make_plan, store_plan
+    from hopstudy.protocol import load_protocol
+    from hopstudy.report import build_report
+    from hopstudy.store import Warehouse
+
+    protocol = load_protocol(PROTOCOL_PATH)
+    with Warehouse.open(tmp_path / "wh.duckdb") as wh:
+        store_plan(wh, protocol, make_plan(protocol, 25, 12, "auto", 5))
+        result = build_report(wh, formats="html", out_dir=tmp_path / "out")
+    assert result.pdf is None and result.html.is_file()
+    html = result.html.read_text(encoding="utf-8")
+    assert "The statistics have not been computed: run `hopstudy analyze`." in html
+    assert "No predictions stored: run `hopstudy predict PROTOCOL`." in html
+    assert "No raw files ingested yet." in html
+    assert "Nothing has been ingested against the plan yet." in html
+    assert protocol.protocol_id in html and protocol.sha256 in html
+    assert _headings(html) == list(result.sections)
+
+
+def test_report_command_rejects_an_unknown_format_in_one_line(tmp_path: Path):
+    proc = run_cli("report", "--format", "html,docx", "--warehouse", str(tmp_path / "wh.duckdb"))
+    assert proc.returncode == 1
+    assert proc.stderr.strip().count("\n") == 0 and "docx" in proc.stderr
+
+
+def test_condition_figure_encodes_foot_and_stiffness_and_says_when_empty():
+    import pandas as pd
+
+    from hopstudy.report.figures import condition_means_figure
+
+    rows = [{"foot_radius_m": f, "extension_stiffness_n_per_m": k, "ad_coefficient_kg_per_s": ad, "n": 10,
+             "mean_joules_per_jump": 40.0 - (ad or 0) / 100, "se_joules_per_jump": 0.5}
+            for f in (0.051, 0.038) for k in (835.36, 1091.36) for ad in (None, 186.07, 850.07)]
+    svg = condition_means_figure(pd.DataFrame(rows), "joules_per_jump", "joules per jump", "t")
+    assert svg.startswith("<svg") and 'data-figure="t"' in svg
+    for label in ("foot 51 mm, 1091 N/m", "foot 38 mm, 835 N/m", "CE", "joules per jump"):
+        assert label in svg
+    empty = condition_means_figure(pd.DataFrame(), "joules_per_jump", "joules per jump", "e")
+    assert "No measurements yet" in empty
+
+
+@pytest.mark.parametrize("bad", ["", "docx"])
+def test_build_report_format_errors_are_user_errors(tmp_path: Path, bad: str):
+    from hopstudy.errors import HopstudyError
+    from hopstudy.report import build_report
+    from hopstudy.store import Warehouse
+
+    with Warehouse.open(tmp_path / "wh.duckdb") as wh, pytest.raises(HopstudyError, match="--format"):
+        build_report(wh, formats=bad, out_dir=tmp_path)
