@@ -98,6 +98,21 @@ def _read(path: Path) -> _Raw:
     return _Raw(str(path.resolve()), data, hashlib.sha256(data).hexdigest())
 
 
+def _peek_pot(path: Path, experiment_id: str) -> tuple[str, str]:
+    """Check a pot log's header against its sheet row and hash it, without keeping its bytes."""
+    digest = hashlib.sha256()
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(1 << 16)
+            digest.update(head)
+            for chunk in iter(lambda: fh.read(1 << 22), b""):
+                digest.update(chunk)
+    except OSError as exc:
+        raise HopstudyError(f"{path}: cannot read: {exc.strerror}") from None
+    parse_header(head, path.resolve(), experiment_id)
+    return str(path.resolve()), digest.hexdigest()
+
+
 def _expand(paths: list[Path]) -> list[Path]:
     out = []
     for p in paths:
@@ -281,7 +296,7 @@ def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
     by_id = {r["experiment_id"]: r for _, r in slots.iterrows()} if not slots.empty else {}
     base = Path(raw.path).parent
     chargers: dict[str, tuple[_Raw, ChargeLog]] = {}
-    pots: list[tuple[_Raw, str]] = []
+    pots: list[tuple[str, str]] = []
     seen = ingest_sql.runs_so_far(ctx.wh, raw.path)
     out = []
     for _, row in rows.iterrows():
@@ -312,19 +327,18 @@ def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
                                     f" ({charged:g} mAh)")
             rec.update(charger_path=log_raw.path, charger_sha256=log_raw.sha256, sheet_charged_mah=None)
         if _given(row["pot_log"]):
-            pot_raw = _read(base / row["pot_log"])
-            parse_header(pot_raw.data, pot_raw.path, exp)
-            pots.append((pot_raw, exp))
-            rec.update(pot_path=pot_raw.path, pot_sha256=pot_raw.sha256)
+            pot_path, pot_sha = _peek_pot(base / row["pot_log"], exp)
+            pots.append((pot_path, exp))
+            rec.update(pot_path=pot_path, pot_sha256=pot_sha)
         seen[exp] = seen.get(exp, 0) + 1
         rec["run"] = seen[exp]
         out.append(rec)
     for log_raw, log in chargers.values():
         if log_raw.path not in ctx.done:
             ctx.done[log_raw.path] = _store_charger(ctx, log_raw, log)
-    for pot_raw, exp in pots:
-        if pot_raw.path not in ctx.done:
-            ctx.done[pot_raw.path] = _pot(ctx, pot_raw, exp)
+    for pot_path, exp in pots:
+        if pot_path not in ctx.done:
+            ctx.done[pot_path] = _pot(ctx, _read(Path(pot_path)), exp)
     frame = pd.DataFrame(out, columns=list(rows.columns) + ["plan_id", "day", "slot", "condition_id", "charger_path",
                                                             "charger_sha256", "pot_path", "pot_sha256", "run"])
     frame = frame.loc[:, ~frame.columns.duplicated()]

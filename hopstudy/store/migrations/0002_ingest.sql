@@ -197,7 +197,12 @@ SELECT experiment_id, condition_id, date, starts, jumps, duration_min, charged_m
        coalesce(current_charger_sha256, charger_sha256) AS charger_sha256,
        pot_sha256, plan_id, day, slot, unplanned, run, line_no, protocol_id, conversion_voltage_v,
        fit_id AS passive_fit_id, charge_end_voltage_v,
-       CASE WHEN charge_end_voltage_v IS NOT NULL AND storage_voltage_v IS NOT NULL
+       CASE WHEN status <> 'current' THEN 'superseded by a newer version of the sheet'
+            WHEN charged_mah IS NULL THEN 'no charged_mah on the sheet and no charger log'
+            WHEN passive_mah IS NULL THEN 'no passive-draw calibration ingested yet'
+            WHEN corrected_mah <= 0 THEN 'corrected charge ' || round(corrected_mah, 3)
+                 || ' mAh is not positive: excluded'
+            WHEN charge_end_voltage_v IS NOT NULL AND storage_voltage_v IS NOT NULL
                  AND abs(charge_end_voltage_v - storage_voltage_v) > end_voltage_tolerance_v
             THEN 'charge ended at ' || round(charge_end_voltage_v, 3) || ' V, far from the '
                  || storage_voltage_v || ' V storage voltage' END AS note,
