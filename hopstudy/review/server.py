@@ -34,9 +34,11 @@ import pandas as pd
 
 from hopstudy.errors import HopstudyError, WarehouseBusy
 from hopstudy.review import decisions
+from hopstudy.store import jumps_sql
 from hopstudy.store.db import Warehouse
 
 DEFAULT_PORT = 8765
+PAGE_METHOD = "page"
 TOKEN_HEADER = "X-Hopstudy-Token"
 MAX_BODY_BYTES = 16 * 1024
 _STATIC_DIR = Path(__file__).resolve().parent / "static"
@@ -53,7 +55,7 @@ _CSP = (
 )
 _QUEUE_COLUMNS = (
     "jump_id", "experiment_id", "jump_index", "apex_m", "flight_s", "auto_flags",
-    "decision", "decided_by", "decided_at",
+    "decision", "decided_by", "decided_at", "reason",
 )
 
 
@@ -178,22 +180,26 @@ class ReviewServer(ThreadingHTTPServer):
 
     def jump(self, jump_id: str) -> dict[str, Any]:
         with self.warehouse() as wh:
+            _known(wh, jump_id)
             trace = decisions.jump_trace(wh, jump_id)
         return to_json_value(trace)
 
     def decide(self, jump_id: str, decision: str, reason: str | None) -> dict[str, Any]:
         with self.warehouse(write=True) as wh:
+            _known(wh, jump_id)
             if decision == "accepted":
-                decisions.accept(wh, jump_id, by=self.reviewer, reason=reason)
+                made = decisions.accept(wh, jump_id, by=self.reviewer, reason=reason, method=PAGE_METHOD)
             else:
-                decisions.reject(wh, jump_id, by=self.reviewer, reason=reason)
-            frame = decisions.review_queue(wh)
-        row = frame[frame["jump_id"] == jump_id]
-        keep = [c for c in _QUEUE_COLUMNS if c in frame.columns]
+                made = decisions.reject(wh, jump_id, by=self.reviewer, reason=reason, method=PAGE_METHOD)
+            progress = decisions.review_progress(wh)
+        progress["decided"] = progress["accepted"] + progress["rejected"]
         return {
             "ok": True,
-            "jump": to_json_value(row[keep])[0] if len(row) else {"jump_id": jump_id, "decision": decision},
-            "progress": _progress(frame),
+            "jump": to_json_value({
+                "jump_id": made.jump_id, "decision": made.decision, "decided_by": made.decided_by,
+                "decided_at": made.decided_at, "reason": made.reason,
+            }),
+            "progress": progress,
         }
 
     def warehouse(self, write: bool = False) -> _ShortWarehouse:
@@ -225,6 +231,11 @@ class _ShortWarehouse:
                 self.wh.close()
         finally:
             self.server.warehouse_lock.release()
+
+
+def _known(wh: Warehouse, jump_id: str) -> None:
+    if jumps_sql.jump_row(wh, jump_id) is None:
+        raise ApiError(HTTPStatus.NOT_FOUND, f"{jump_id}: no such jump in {wh.path}")
 
 
 def _read_static(name: str) -> bytes:

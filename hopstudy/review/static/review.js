@@ -90,14 +90,14 @@
   }
 
   function eventsOf(data) {
-    const merged = {};
-    for (const part of [data.jump, data, data.events]) {
-      if (!part || typeof part !== "object") continue;
-      for (const [k, v] of Object.entries(part)) {
-        if (v !== null && v !== undefined && typeof v !== "object") merged[k] = v;
-      }
+    const ev = {};
+    for (const e of data.events || []) {
+      if (e && e.name && e.t_s !== null && e.t_s !== undefined) ev["t_" + e.name + "_s"] = e.t_s;
     }
-    return merged;
+    const measures = data.measures || {};
+    for (const [k, v] of Object.entries(measures)) if (v !== null && v !== undefined) ev[k] = v;
+    if (data.apex && data.apex.apex_m !== null && data.apex.apex_m !== undefined) ev.apex_m = data.apex.apex_m;
+    return ev;
   }
 
   // ---- queue ----------------------------------------------------------------------------------
@@ -216,10 +216,27 @@
     $("decided-note").textContent =
       decision === "pending"
         ? "Not decided yet."
-        : decision + " by " + (row.decided_by || "?") + (row.decided_at ? " at " + String(row.decided_at).replace("T", " ").slice(0, 19) : "") +
+        : decision + " by " + (row.decided_by || "?") + (row.decided_at ? " at " + when(row.decided_at) : "") +
           (row.reason ? " — " + row.reason : "");
     const flags = flagList(row.auto_flags);
     renderFlags(flags);
+  }
+
+  function when(value) {
+    return String(value).replace("T", " ").slice(0, 19);
+  }
+
+  function renderHistory(history) {
+    const ul = $("history");
+    ul.replaceChildren();
+    const older = (history || []).slice(0, -1).concat((history || []).slice(-1).filter((h) => !h.on_current_signal));
+    for (const h of older) {
+      const li = document.createElement("li");
+      li.textContent = h.decision + " by " + h.decided_by + " at " + when(h.decided_at) + " (" + h.method + ")" +
+        (h.reason ? " — " + h.reason : "") + (h.on_current_signal ? "" : " · on an earlier signal");
+      ul.append(li);
+    }
+    $("history-box").hidden = older.length === 0;
   }
 
   function renderFlags(flags) {
@@ -241,16 +258,24 @@
   }
 
   function renderJump(data) {
-    const row = Object.assign({}, state.byId.get(state.current) || {}, data.jump || {});
-    if (data.jump) state.byId.set(state.current, Object.assign(state.byId.get(state.current) || {}, data.jump));
+    const row = Object.assign(state.byId.get(state.current) || { jump_id: state.current }, {
+      decision: data.decision,
+      decided_by: data.decided_by,
+      decided_at: data.decided_at,
+      reason: data.reason,
+      auto_flags: data.auto_flags,
+    });
+    state.byId.set(state.current, row);
+    const li = [...$("queue").children].find((el) => el.dataset.jumpId === state.current);
+    if (li) updateQueueItem(li, row);
     renderHead();
-    const flags = data.flags !== undefined && data.flags !== null ? flagList(data.flags) : flagList(row.auto_flags);
-    renderFlags(flags);
+    renderHistory(data.history);
+    $("note").textContent = data.note ? "note: " + data.note : "";
     const ev = eventsOf(data);
     const { t, y } = columns(data.samples);
     const t0 = ev.t_release_s !== undefined ? ev.t_release_s : t.length ? t[0] : 0;
     drawFull($("trace-full"), t, y, ev, t0);
-    drawApex($("trace-apex"), t, y, ev, t0);
+    drawApex($("trace-apex"), data.apex, t, y, ev, t0);
     renderEvents(ev, t0);
   }
 
@@ -258,6 +283,7 @@
     const rows = [
       ["release", ev.t_release_s],
       ["touchdown", ev.t_touchdown_s],
+      ["bottom", ev.t_bottom_s],
       ["liftoff", ev.t_liftoff_s],
       ["apex", ev.t_apex_s],
       ["catch", ev.t_catch_s],
@@ -275,10 +301,24 @@
       times.append(cell("td", fmt(value, 3)));
       rel.append(cell("td", value === undefined ? "—" : fmt(value - t0, 3)));
     }
-    head.append(cell("th", "apex height"), cell("th", "flight"));
-    times.append(cell("td", fmt(ev.apex_m, 4) + " m", "apex-value"), cell("td", fmt(ev.flight_s, 3) + " s"));
-    rel.append(cell("td", ""), cell("td", ""));
     tbody.append(head, times, rel);
+    const m = $("measures").tBodies[0];
+    m.replaceChildren();
+    const names = document.createElement("tr");
+    const values = document.createElement("tr");
+    const items = [
+      ["apex", fmt(ev.apex_m, 4) + " m", "apex-value"],
+      ["flight", fmt(ev.flight_s, 3) + " s"],
+      ["stance", fmt(ev.stance_s, 3) + " s"],
+      ["touchdown", fmt(ev.touchdown_speed_m_per_s, 2) + " m/s"],
+      ["rise", fmt(ev.rise_m === undefined ? undefined : 1000 * ev.rise_m, 1) + " mm"],
+      ["g·T²/8", fmt(ev.ballistic_rise_m === undefined ? undefined : 1000 * ev.ballistic_rise_m, 1) + " mm"],
+    ];
+    for (const [name, text, cls] of items) {
+      names.append(cell("th", name));
+      values.append(cell("td", text, cls));
+    }
+    m.append(names, values);
   }
 
   function cell(tag, text, cls) {
@@ -361,13 +401,13 @@
     return d.length ? d[Math.floor(d.length / 2)] : 0;
   }
 
-  function drawLine(svg, f, t, y, xr) {
+  function drawLine(svg, f, t, y, xr, cls) {
     const dt = medianStep(t);
     let gaps = 0;
     const g = svgEl("g", { "clip-path": f.clip });
     let pts = [];
     const flush = () => {
-      if (pts.length > 1) g.append(svgEl("polyline", { points: pts.join(" "), class: "trace" }));
+      if (pts.length > 1) g.append(svgEl("polyline", { points: pts.join(" "), class: cls || "trace" }));
       else if (pts.length === 1) {
         const [px, py] = pts[0].split(",");
         g.append(svgEl("circle", { cx: px, cy: py, r: 1.5, class: "trace-dot" }));
@@ -460,27 +500,38 @@
     if (!t.length) svg.append(svgEl("text", { x: f.W / 2, y: f.H / 2, class: "empty", "text-anchor": "middle" }, "no samples in this window"));
   }
 
-  function drawApex(svg, t, y, ev, t0) {
-    const tA = ev.t_apex_s;
+  function drawApex(svg, apex, t, y, ev, t0) {
+    const tA = apex && apex.t_s !== null && apex.t_s !== undefined ? apex.t_s : ev.t_apex_s;
     if (tA === undefined || tA === null) {
       const f = frame(svg, [0, 1], [0, 1], "centre of mass (m)", "time since release (s)");
       svg.append(svgEl("text", { x: f.W / 2, y: f.H / 2, class: "empty", "text-anchor": "middle" }, "no apex detected"));
       return;
     }
-    const flight = ev.flight_s || (ev.t_liftoff_s !== undefined && ev.t_catch_s !== undefined ? ev.t_catch_s - ev.t_liftoff_s : 0.3);
-    const half = Math.max(0.02, Math.min(0.5, 0.18 * flight));
+    const near = apex && apex.samples && apex.samples.t_s && apex.samples.t_s.length ? columns(apex.samples) : { t: t, y: y };
+    const te = extent(near.t);
+    const half = Number.isFinite(te[0]) ? Math.max(tA - te[0], te[1] - tA, 0.01) : 0.04;
     const xr = [tA - half - t0, tA + half - t0];
-    const rel = t.map((v) => v - t0);
+    const rel = near.t.map((v) => v - t0);
     const inside = [];
-    for (let i = 0; i < rel.length; i++) if (rel[i] >= xr[0] && rel[i] <= xr[1]) inside.push(y[i]);
+    for (let i = 0; i < rel.length; i++) if (rel[i] >= xr[0] && rel[i] <= xr[1]) inside.push(near.y[i]);
     const ys = extent(inside.concat(ev.apex_m !== undefined ? [ev.apex_m] : []));
     const yr = padded(ys[0], ys[1], 0.15, 0.002);
     const f = frame(svg, xr, yr, "centre of mass (m)", "time since release (s)");
-    drawLine(svg, f, rel, y, xr);
+    drawLine(svg, f, rel, near.y, xr, "trace-light");
     for (let i = 0; i < rel.length; i++) {
-      if (rel[i] >= xr[0] && rel[i] <= xr[1] && y[i] !== null) {
-        svg.append(svgEl("circle", { cx: f.sx(rel[i]), cy: f.sy(y[i]), r: 1.6, class: "trace-dot", "clip-path": f.clip }));
+      if (rel[i] >= xr[0] && rel[i] <= xr[1] && near.y[i] !== null) {
+        svg.append(svgEl("circle", { cx: f.sx(rel[i]), cy: f.sy(near.y[i]), r: 2.2, class: "trace-dot", "clip-path": f.clip }));
       }
+    }
+    if (apex && apex.fit && apex.fit.t_s && apex.fit.t_s.length) {
+      const fit = columns(apex.fit);
+      const pts = [];
+      for (let i = 0; i < fit.t.length; i++) {
+        const x = fit.t[i] - t0;
+        if (x >= xr[0] && x <= xr[1] && fit.y[i] !== null) pts.push(f.sx(x).toFixed(1) + "," + f.sy(fit.y[i]).toFixed(1));
+      }
+      if (pts.length > 1) svg.append(svgEl("polyline", { points: pts.join(" "), class: "fit", "clip-path": f.clip }));
+      svg.append(svgEl("text", { x: f.m.l + 8, y: f.m.t + 14, class: "fit-text" }, "— fitted flight parabola · ● samples"));
     }
     const shifted = {};
     for (const e of EVENTS) if (ev[e.key] !== undefined && ev[e.key] !== null) shifted[e.key] = ev[e.key] - t0;
@@ -595,6 +646,9 @@
     $("prev").addEventListener("click", () => step(-1));
     $("reject-form").addEventListener("submit", submitReject);
     $("reject-cancel").addEventListener("click", closeReject);
+    $("reason").addEventListener("input", () => {
+      $("reason-error").hidden = true;
+    });
     document.addEventListener("keydown", onKey);
     window.addEventListener("hashchange", () => {
       const id = decodeHash();
