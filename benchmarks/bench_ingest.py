@@ -61,7 +61,7 @@ def _worker(mode: str, db: str, paths: list[str]) -> None:
 
 def _measure(mode: str, db: Path, paths: list[Path]) -> dict:
     res = subprocess.run([sys.executable, __file__, "--worker", mode, str(db), *map(str, paths)],
-                         capture_output=True, text=True, cwd=ROOT)
+                         capture_output=True, text=True, cwd=ROOT, check=False)
     if res.returncode:
         raise SystemExit(res.stderr)
     return json.loads(res.stdout.strip().splitlines()[-1])

@@ -296,8 +296,8 @@ def test_real_charge_log_far_from_storage_voltage_is_flagged_not_excluded(wh, tm
     shutil.copy(shared_path("fixtures", "charger", "real", name), tmp_path / name)
     sheet = write_sheet(tmp_path / "sheet.csv", [row("D01-E01", mah="", charger_log=name), row("D01-E02", mah=40)])
     rep = ingest_paths(wh, [sheet, passive_csv(tmp_path / "passive.csv")])
-    assert rep.warnings == (f"{(tmp_path / name).resolve()}: charge ended at 16.763 V, far from the 15.4 V"
-                            " storage voltage",)
+    expected = f"{(tmp_path / name).resolve()}: charge ended at 16.763 V, far from the 15.4 V storage voltage"
+    assert rep.warnings == (expected,)
     got = wh.query_df("SELECT charged_mah, status, note, charger_sha256 FROM experiments ORDER BY line_no")
     assert got["charged_mah"].tolist() == [1117, 40] and got["status"].tolist() == ["ok", "excluded_nonpositive_charge"]
     assert got["note"].iloc[0].startswith("charge ended at 16.763 V")
