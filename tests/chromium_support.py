@@ -48,7 +48,9 @@ def require_chromium() -> Path:
     """The Chromium path and an importable playwright, or skip (fail under CI) saying which is missing."""
     path = chromium_path()
     if path is None:
-        _missing("Chromium not found at /usr/bin/chromium (apt-get install -y chromium)")
+        named = os.environ.get("HOPSTUDY_CHROMIUM")
+        where = f"HOPSTUDY_CHROMIUM={named}" if named else "/usr/bin/chromium or on PATH"
+        _missing(f"Chromium not found ({where}; apt-get install -y chromium)")
     try:
         import playwright.sync_api  # noqa: F401
     except ImportError:

@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import http.client
 import json
+import os
 import re
+import signal
 import socket
+import subprocess
+import sys
 import time
 
 import pytest
@@ -210,3 +214,28 @@ def test_busy_warehouse_answers_503_json(server, review_wh):
         assert "busy" in json.loads(body)["error"]
         assert time.monotonic() - started < 5
     assert request(server, "GET", "/api/queue")[0] == 200
+
+
+def test_review_command_serves_the_page_on_loopback(review_wh):
+    env = {**os.environ, "USER": "lab-ana", "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hopstudy", "review", "--no-browser", "--port", "0", "--warehouse", str(review_wh.path)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+    )
+    try:
+        line = proc.stdout.readline()
+        url = re.search(r"http://127\.0\.0\.1:(\d+)/", line)
+        assert url, (line, proc.stderr.read() if proc.poll() is not None else "")
+        port = int(url.group(1))
+        con = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+        con.request("GET", "/api/queue")
+        queue = json.loads(con.getresponse().read())
+        con.close()
+        assert queue["reviewer"] == "lab-ana" and queue["progress"]["total"] == len(review_wh.jump_ids)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            assert proc.wait(timeout=10) == 0
+        finally:
+            proc.kill()
+            proc.wait()

@@ -185,7 +185,7 @@ class ReviewServer(ThreadingHTTPServer):
         return to_json_value(trace)
 
     def decide(self, jump_id: str, decision: str, reason: str | None) -> dict[str, Any]:
-        with self.warehouse(write=True) as wh:
+        with self.warehouse() as wh:
             _known(wh, jump_id)
             if decision == "accepted":
                 made = decisions.accept(wh, jump_id, by=self.reviewer, reason=reason, method=PAGE_METHOD)
@@ -202,16 +202,18 @@ class ReviewServer(ThreadingHTTPServer):
             "progress": progress,
         }
 
-    def warehouse(self, write: bool = False) -> _ShortWarehouse:
-        return _ShortWarehouse(self, write)
+    def warehouse(self) -> _ShortWarehouse:
+        return _ShortWarehouse(self)
 
 
 class _ShortWarehouse:
-    """The warehouse opened for one request and closed at its end (one request at a time here)."""
+    """The warehouse opened for one request and closed at its end, one request at a time.
 
-    def __init__(self, server: ReviewServer, write: bool):
+    Always opened for writing: DuckDB refuses a read-only and a read-write connection to the same
+    file in one process, and the open is short, so the CLI waits at most one request for it."""
+
+    def __init__(self, server: ReviewServer):
         self.server = server
-        self.write = write
         self.wh: Warehouse | None = None
 
     def __enter__(self) -> Warehouse:
@@ -257,9 +259,6 @@ class ReviewHandler(BaseHTTPRequestHandler):
 
     def do_GET(self) -> None:
         self._dispatch(self._get)
-
-    def do_HEAD(self) -> None:
-        self._send_json(HTTPStatus.METHOD_NOT_ALLOWED, {"error": "HEAD is not served"})
 
     def do_POST(self) -> None:
         self._dispatch(self._post)
@@ -365,7 +364,7 @@ class ReviewHandler(BaseHTTPRequestHandler):
         self._send(status, body, "application/json; charset=utf-8")
 
     def _send(self, status: HTTPStatus, body: bytes, ctype: str) -> None:
-        if self.command == "POST" and status >= 400 and int(self.headers.get("Content-Length") or 0) > 0:
+        if self.command == "POST" and status >= 400:
             self.close_connection = True
         self.send_response(status)
         self.send_header("Content-Type", ctype)

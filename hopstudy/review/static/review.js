@@ -543,7 +543,8 @@
 
   async function decide(decision, reason) {
     const id = state.current;
-    if (!id || state.sending) return false;
+    if (!id || state.sending || document.body.dataset.loaded !== id) return false;
+    if (document.activeElement && document.activeElement.tagName === "BUTTON") document.activeElement.blur();
     state.sending = true;
     document.body.classList.add("sending");
     try {
@@ -612,6 +613,7 @@
       return;
     }
     const key = event.key.toLowerCase();
+    if (event.repeat && (key === "a" || key === "r")) return;
     if (key === "a") {
       event.preventDefault();
       decide("accepted", null);
