@@ -150,6 +150,7 @@ def test_busy_warehouse_is_shown_and_nothing_is_written(chromium, review_wh):
             page.keyboard.press("a")
             page.wait_for_selector("#banner.busy", timeout=8000)
             assert "busy" in page.inner_text("#banner").lower()
+            screenshot(page, "review_warehouse_busy.png")
             assert current(page) == first
         assert decision_of(review_wh.path, first)[0] == "pending"
         page.keyboard.press("a")
