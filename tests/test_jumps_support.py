@@ -108,15 +108,15 @@ def load_into_warehouse(wh: Warehouse, path: Path, loaded: LoadedLog | None = No
     with wh.transaction() as con:
         if not has_ingest_tables(wh):
             con.execute(_TABLES)
-        existing = con.execute("SELECT count(*) FROM raw_files WHERE sha256 = ?", [log.sha256]).fetchone()[0]
+        existing = con.execute("SELECT count(*) FROM raw_files WHERE sha256 = ?", [log.sha256]).fetchall()[0][0]
         if existing:
             return log
-        con.execute("UPDATE raw_files SET status = 'superseded' WHERE path = ? AND kind = 'pot'", [str(path)])
+        con.execute("UPDATE raw_files SET status = 'superseded' WHERE path = ? AND kind = 'pot'", [str(path)]).fetchall()
         con.execute(
             "UPDATE pot_logs SET status = 'stale' WHERE path = ? AND source_sha256 <> ?", [str(path), log.sha256]
-        )
+        ).fetchall()
         n_lines = len(log.samples) + len(log.damaged_line_nos)
-        version = con.execute("SELECT count(*) + 1 FROM raw_files WHERE path = ?", [str(path)]).fetchone()[0]
+        version = con.execute("SELECT count(*) + 1 FROM raw_files WHERE path = ?", [str(path)]).fetchall()[0][0]
         raw = pd.DataFrame([{
             "path": str(path), "sha256": log.sha256, "kind": "pot", "bytes": Path(path).stat().st_size,
             "lines_total": n_lines + 8, "lines_damaged": len(log.damaged_line_nos), "status": "current",
@@ -134,15 +134,15 @@ def load_into_warehouse(wh: Warehouse, path: Path, loaded: LoadedLog | None = No
         }])
         for table, frame in (("raw_files", raw), ("pot_logs", pot)):
             con.register("frame_df", frame)
-            con.execute(f"INSERT INTO {table} BY NAME SELECT * FROM frame_df")
+            con.execute(f"INSERT INTO {table} BY NAME SELECT * FROM frame_df").fetchall()
             con.unregister("frame_df")
         samples = log.samples
         gaps = log.gaps
         con.register("samples_df", samples)
-        con.execute("INSERT INTO pot_samples BY NAME SELECT * FROM samples_df")
+        con.execute("INSERT INTO pot_samples BY NAME SELECT * FROM samples_df").fetchall()
         con.unregister("samples_df")
         if len(gaps):
             con.register("gaps_df", gaps)
-            con.execute("INSERT INTO pot_gaps BY NAME SELECT * FROM gaps_df")
+            con.execute("INSERT INTO pot_gaps BY NAME SELECT * FROM gaps_df").fetchall()
             con.unregister("gaps_df")
     return log

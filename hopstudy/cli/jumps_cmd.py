@@ -1,0 +1,134 @@
+"""Commands of the jumps stage: `hopstudy jumps` (segment and flag) and `hopstudy review`."""
+
+from __future__ import annotations
+
+import getpass
+import importlib.util
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from hopstudy.cli.common import WarehouseOpt, app, out, stage
+from hopstudy.errors import HopstudyError
+
+
+def _open(warehouse: Path | None, read_only: bool = False):
+    from hopstudy.store.db import Warehouse
+
+    return Warehouse.open(warehouse, read_only=read_only)
+
+
+@app.command()
+def jumps(
+    protocol: Annotated[
+        Path | None, typer.Option("--protocol", help="Protocol file (default: each experiment's stored protocol).")
+    ] = None,
+    warehouse: WarehouseOpt = None,
+) -> None:
+    """Segment every current pot log into jumps, flag them, and write the `jumps` view.
+
+    Example: hopstudy jumps --warehouse warehouse/hopstudy.duckdb
+    """
+    from hopstudy.jumps import segment_all
+    from hopstudy.protocol import load_protocol
+
+    def run():
+        proto = load_protocol(protocol) if protocol is not None else None
+        with _open(warehouse) as wh:
+            return segment_all(wh, proto)
+
+    report = stage(run)
+    out.print(f"{report.n_logs} pot logs, {report.n_samples:,} samples: {report.n_jumps} jumps,"
+              f" {report.n_flagged} flagged; {report.n_stale_marked} older detections marked stale"
+              f" ({report.samples_per_s / 1e6:.1f} M samples/s segmentation)")
+    odd = report.experiments[report.experiments.jumps != report.experiments.expected_jumps]
+    for row in odd.itertuples(index=False):
+        out.print(f"{row.path}: {row.jumps} jumps found, the protocol expects {row.expected_jumps}")
+
+
+def _print_queue(frame, fmt: str) -> None:
+    cols = ["position", "jump_id", "decision", "auto_flags", "apex_m", "flight_s", "decided_by", "decided_at",
+            "reason"]
+    view = frame[cols]
+    if fmt == "csv":
+        typer.echo(view.to_csv(index=False), nl=False)
+        return
+    if fmt == "json":
+        typer.echo(json.dumps(json.loads(view.to_json(orient="records", date_format="iso")), indent=1))
+        return
+    table = Table(*cols)
+    for r in view.itertuples(index=False):
+        table.add_row(str(r.position), r.jump_id, r.decision, r.auto_flags,
+                      "" if r.apex_m != r.apex_m else f"{r.apex_m:.4f}",
+                      "" if r.flight_s != r.flight_s else f"{r.flight_s:.3f}",
+                      r.decided_by if isinstance(r.decided_by, str) else "",
+                      "" if r.decided_at is None or r.decided_at != r.decided_at else str(r.decided_at)[:19],
+                      r.reason if isinstance(r.reason, str) else "")
+    out.print(table)
+    pending = int((view.decision == "pending").sum())
+    out.print(f"{len(view)} jumps, {pending} pending")
+
+
+@app.command()
+def review(
+    list_: Annotated[bool, typer.Option("--list", help="List the review queue (pending first).")] = False,
+    accept: Annotated[str | None, typer.Option("--accept", metavar="JUMP_ID", help="Accept this jump.")] = None,
+    reject: Annotated[str | None, typer.Option("--reject", metavar="JUMP_ID", help="Reject this jump.")] = None,
+    reason: Annotated[str | None, typer.Option("--reason", help="Why (required with --reject).")] = None,
+    accept_unflagged: Annotated[
+        bool, typer.Option("--accept-unflagged", help="Accept every pending jump without an automatic flag.")
+    ] = False,
+    by: Annotated[str | None, typer.Option("--by", help="Reviewer's name (default: the login name).")] = None,
+    fmt: Annotated[str, typer.Option("--format", help="With --list: table, csv or json.")] = "table",
+    port: Annotated[int, typer.Option("--port", help="Port of the review page on 127.0.0.1.")] = 8765,
+    no_browser: Annotated[bool, typer.Option("--no-browser", help="Do not open a browser.")] = False,
+    warehouse: WarehouseOpt = None,
+) -> None:
+    """Review detected jumps: in the terminal, or (with no action) on a local page at 127.0.0.1.
+
+    Examples: hopstudy review --list · hopstudy review --accept D03-E02/7 ·
+    hopstudy review --reject D03-E02/8 --reason "caught before the apex" · hopstudy review --accept-unflagged --by ana
+    """
+    from hopstudy.review import decisions
+
+    actions = sum([list_, accept is not None, reject is not None, accept_unflagged])
+    if actions > 1:
+        _fail("choose one of --list, --accept, --reject, --accept-unflagged")
+    who = by or getpass.getuser()
+    if list_:
+        frame = stage(lambda: _with(warehouse, decisions.review_queue, read_only=True))
+        _print_queue(frame, fmt)
+    elif accept is not None:
+        d = stage(lambda: _with(warehouse, lambda wh: decisions.accept(wh, accept, who, reason)))
+        out.print(f"{d.jump_id}: accepted by {d.decided_by} at {d.decided_at:%Y-%m-%d %H:%M:%S} UTC")
+    elif reject is not None:
+        d = stage(lambda: _with(warehouse, lambda wh: decisions.reject(wh, reject, who, reason or "")))
+        out.print(f"{d.jump_id}: rejected by {d.decided_by} at {d.decided_at:%Y-%m-%d %H:%M:%S} UTC ({d.reason})")
+    elif accept_unflagged:
+        r = stage(lambda: _with(warehouse, lambda wh: decisions.accept_unflagged(wh, who)))
+        out.print(f"{r.n_accepted} unflagged pending jumps accepted by {r.decided_by}"
+                  f" at {r.decided_at:%Y-%m-%d %H:%M:%S} UTC")
+    else:
+        if importlib.util.find_spec("hopstudy.review.server") is None:
+            _fail("the review page is not part of this installation yet (hopstudy.review.server is missing);"
+                  " use --list, --accept, --reject or --accept-unflagged")
+        from hopstudy.review import server
+        from hopstudy.store.db import default_warehouse_path
+
+        path = warehouse if warehouse is not None else default_warehouse_path()
+        stage(lambda: server.serve(path, port, not no_browser))
+
+
+def _fail(message: str) -> None:
+    def raise_it() -> None:
+        raise HopstudyError(message)
+
+    stage(raise_it)
+
+
+def _with(warehouse: Path | None, fn, read_only: bool = False):
+    with _open(warehouse, read_only=read_only) as wh:
+        return fn(wh)

@@ -1,0 +1,190 @@
+"""Review decisions on detected jumps.
+
+Every jump starts pending. A decision is appended (never overwritten) with who, when, why, how it
+was made and the `signal_sha256` of the samples judged; the decision in force is the latest one on
+the signal the jump has now. Re-ingesting identical bytes gives the same signal hash, so decisions
+stay; changed samples give a new hash, so the jump is pending again while the old decision stays in
+the history.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from datetime import UTC, datetime
+
+import numpy as np
+import pandas as pd
+
+from hopstudy.errors import HopstudyError
+from hopstudy.jumps import flight_parabola
+from hopstudy.store import jumps_sql
+from hopstudy.store.db import Warehouse
+
+METHODS = ("manual", "page", "accept_unflagged")
+TRACE_MARGIN_S = 0.15
+APEX_ZOOM_S = 0.04
+
+
+@dataclass(frozen=True)
+class Decision:
+    jump_id: str
+    signal_sha256: str
+    decision: str
+    reason: str | None
+    decided_by: str
+    decided_at: datetime
+    method: str
+
+
+@dataclass(frozen=True)
+class UnflaggedAccepted:
+    n_accepted: int
+    jump_ids: tuple[str, ...]
+    decided_by: str
+    decided_at: datetime
+
+
+def _now() -> datetime:
+    return datetime.now(UTC)
+
+
+def _who(by: str) -> str:
+    who = (by or "").strip()
+    if not who:
+        raise HopstudyError("a decision needs the reviewer's name (--by NAME)")
+    return who
+
+
+def _current(wh: Warehouse, jump_id: str) -> dict:
+    row = jumps_sql.jump_row(wh, jump_id)
+    if row is None:
+        raise HopstudyError(f"{jump_id}: no such jump (ids are EXPERIMENT_ID/JUMP_INDEX; see `hopstudy review --list`)")
+    return row
+
+
+def _decide(wh: Warehouse, jump_id: str, decision: str, by: str, reason: str | None, method: str) -> Decision:
+    if method not in METHODS:
+        raise HopstudyError(f"{method}: unknown decision method (one of {', '.join(METHODS)})")
+    who = _who(by)
+    row = _current(wh, jump_id)
+    at = _now()
+    reason = reason.strip() if reason and reason.strip() else None
+    jumps_sql.insert_decisions(wh, [{"jump_id": jump_id, "signal_sha256": row["signal_sha256"],
+                                     "decision": decision, "reason": reason, "decided_by": who,
+                                     "method": method}], at)
+    return Decision(jump_id, row["signal_sha256"], decision, reason, who, at, method)
+
+
+def accept(wh: Warehouse, jump_id: str, by: str, reason: str | None = None, method: str = "manual") -> Decision:
+    """Accept a jump (also one the automatic checks flagged: that is the reviewer's call)."""
+    return _decide(wh, jump_id, "accepted", by, reason, method)
+
+
+def reject(wh: Warehouse, jump_id: str, by: str, reason: str, method: str = "manual") -> Decision:
+    """Reject a jump; the reason is required."""
+    if not reason or not reason.strip():
+        raise HopstudyError(f"{jump_id}: a rejection needs a reason (--reason TEXT)")
+    return _decide(wh, jump_id, "rejected", by, reason, method)
+
+
+def accept_unflagged(wh: Warehouse, by: str) -> UnflaggedAccepted:
+    """Accept every pending jump without an automatic flag, recorded as one `accept_unflagged` act."""
+    who = _who(by)
+    at = _now()
+    todo = jumps_sql.pending_unflagged(wh)
+    rows = [{"jump_id": j, "signal_sha256": s, "decision": "accepted",
+             "reason": "no automatic flag (accept-unflagged)", "decided_by": who, "method": "accept_unflagged"}
+            for j, s in zip(todo.jump_id, todo.signal_sha256)]
+    jumps_sql.insert_decisions(wh, rows, at)
+    return UnflaggedAccepted(len(rows), tuple(todo.jump_id), who, at)
+
+
+def review_queue(wh: Warehouse) -> pd.DataFrame:
+    """Every current jump, pending ones first (then accepted / rejected), with its queue position."""
+    frame = jumps_sql.jumps_frame(wh)
+    frame.insert(0, "position", np.arange(1, len(frame) + 1))
+    return frame
+
+
+def review_progress(wh: Warehouse) -> dict[str, int]:
+    """How many current jumps are pending, accepted and rejected."""
+    frame = jumps_sql.jumps_frame(wh)
+    counts = frame.decision.value_counts()
+    out = {k: int(counts.get(k, 0)) for k in ("pending", "accepted", "rejected")}
+    out["total"] = len(frame)
+    return out
+
+
+def decision_history(wh: Warehouse, jump_id: str) -> pd.DataFrame:
+    """All decisions ever made on this jump id, oldest first, with whether each is on today's signal."""
+    row = _current(wh, jump_id)
+    hist = jumps_sql.decision_history(wh, jump_id)
+    hist["on_current_signal"] = hist.signal_sha256 == row["signal_sha256"]
+    return hist
+
+
+def _num(x) -> float | None:
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _when(x) -> str | None:
+    if x is None or (isinstance(x, float) and math.isnan(x)) or x is pd.NaT:
+        return None
+    return pd.Timestamp(x).isoformat()
+
+
+def jump_trace(wh: Warehouse, jump_id: str, margin_s: float = TRACE_MARGIN_S) -> dict:
+    """What the review page draws for one jump: the window's samples plus a margin, the detected
+    events, the flags, the apex zoom (samples near the apex and the fitted flight parabola), the
+    decision in force and the history. Plain JSON-ready values (NaN becomes None)."""
+    row = _current(wh, jump_id)
+    t_rel = _num(row["t_release_s"])
+    t_end = _num(row["t_catch_s"]) or (_num(row["t_bottom_s"]) or t_rel) + 0.8
+    trace = jumps_sql.pot_trace(wh, row["source_sha256"], t_rel - margin_s, t_end + margin_s)
+    t, h = trace["t_s"], trace["com_m"]
+    events = []
+    for name in ("release", "touchdown", "bottom", "liftoff", "apex", "catch"):
+        at = _num(row[f"t_{name}_s"])
+        if at is None or t.size == 0:
+            continue
+        height = _num(row["apex_m"]) if name == "apex" else float(np.interp(at, t, h))
+        events.append({"name": name, "t_s": at, "com_m": height})
+    apex = None
+    t_apex, t_lo, t_catch = _num(row["t_apex_s"]), _num(row["t_liftoff_s"]), _num(row["t_catch_s"])
+    if t_apex is not None:
+        near = (t >= t_apex - APEX_ZOOM_S) & (t <= t_apex + APEX_ZOOM_S)
+        fit = flight_parabola(t, h, t_lo, t_catch) if t_lo is not None and t_catch is not None else None
+        apex = {
+            "t_s": t_apex, "apex_m": _num(row["apex_m"]),
+            "samples": {"t_s": t[near].tolist(), "com_m": h[near].tolist()},
+            "fit": None if fit is None else {"t_s": fit[0].tolist(), "com_m": fit[1].tolist()},
+        }
+    hist = jumps_sql.decision_history(wh, jump_id)
+    return {
+        "jump_id": jump_id,
+        "experiment_id": row["experiment_id"],
+        "jump_index": int(row["jump_index"]),
+        "signal_sha256": row["signal_sha256"],
+        "auto_flags": [f for f in (row["auto_flags"] or "").split(",") if f],
+        "note": row["note"] if isinstance(row["note"], str) else None,
+        "decision": row["decision"],
+        "decided_by": row["decided_by"] if isinstance(row["decided_by"], str) else None,
+        "decided_at": _when(row["decided_at"]),
+        "reason": row["reason"] if isinstance(row["reason"], str) else None,
+        "window": {"t_from_s": t_rel, "t_to_s": t_end},
+        "samples": {"t_s": t.tolist(), "com_m": h.tolist()},
+        "events": events,
+        "apex": apex,
+        "measures": {k: _num(row[k]) for k in ("apex_m", "flight_s", "stance_s", "touchdown_speed_m_per_s",
+                                                 "rise_m", "ballistic_rise_m")},
+        "history": [
+            {"decision": r.decision, "reason": r.reason, "decided_by": r.decided_by,
+             "decided_at": _when(r.decided_at), "method": r.method,
+             "on_current_signal": r.signal_sha256 == row["signal_sha256"]}
+            for r in hist.itertuples(index=False)
+        ],
+    }

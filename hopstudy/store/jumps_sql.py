@@ -1,0 +1,174 @@
+"""Storage for the jumps stage: reading ingested pot logs, writing detections and review decisions."""
+
+from __future__ import annotations
+
+from datetime import datetime
+
+import numpy as np
+import pandas as pd
+
+from hopstudy.errors import HopstudyError
+from hopstudy.store.db import Warehouse
+
+_DETECTION_COLUMNS = (
+    "jump_id", "experiment_id", "jump_index", "source_sha256", "signal_sha256", "segment", "first_line_no",
+    "last_line_no", "n_window_samples", "t_release_s", "t_touchdown_s", "t_bottom_s", "t_liftoff_s",
+    "t_apex_s", "t_catch_s", "release_m", "touchdown_m", "bottom_m", "liftoff_m", "apex_m", "flight_s",
+    "stance_s", "touchdown_speed_m_per_s", "rise_m", "ballistic_rise_m", "apex_fit_rms_m", "auto_flags",
+    "expected_jumps", "note",
+)
+
+
+def _has_table(wh: Warehouse, name: str) -> bool:
+    return bool(wh.con.execute(
+        "SELECT count(*) FROM information_schema.tables WHERE table_name = ?", [name]
+    ).fetchone()[0])
+
+
+def _has_column(wh: Warehouse, table: str, column: str) -> bool:
+    return bool(wh.con.execute(
+        "SELECT count(*) FROM information_schema.columns WHERE table_name = ? AND column_name = ?",
+        [table, column],
+    ).fetchone()[0])
+
+
+def has_pot_tables(wh: Warehouse) -> bool:
+    return all(_has_table(wh, t) for t in ("raw_files", "pot_logs", "pot_samples", "pot_gaps"))
+
+
+def current_pot_logs(wh: Warehouse) -> pd.DataFrame:
+    """The pot logs whose raw file version is current: source_sha256, path, experiment_id, n_samples."""
+    if not has_pot_tables(wh):
+        return pd.DataFrame(columns=["source_sha256", "path", "experiment_id", "n_samples"])
+    return wh.query_df(
+        "SELECT DISTINCT p.source_sha256, p.path, p.experiment_id, p.n_samples FROM pot_logs p"
+        " JOIN raw_files r ON r.sha256 = p.source_sha256 AND r.kind = 'pot'"
+        " WHERE r.status = 'current' ORDER BY p.experiment_id, p.path"
+    )
+
+
+def pot_trace(wh: Warehouse, source_sha256: str, t_from_s: float | None = None,
+              t_to_s: float | None = None) -> dict[str, np.ndarray]:
+    """Samples of one pot log in time order (optionally a time range) as numpy arrays:
+    t_s, com_m, segment, t_ms, counts, line_no."""
+    where, params = "source_sha256 = ?", [source_sha256]
+    if t_from_s is not None:
+        where += " AND t_s >= ? AND t_s <= ?"
+        params += [t_from_s, t_to_s]
+    out = wh.con.execute(
+        f"SELECT t_s, com_m, segment, t_ms, counts, line_no FROM pot_samples WHERE {where}", params
+    ).fetchnumpy()
+    out = {k: np.asarray(v) for k, v in out.items()}
+    seg, t = out["segment"], out["t_s"]
+    in_order = bool(np.all(np.diff(seg) >= 0) and np.all((np.diff(t) > 0) | (np.diff(seg) > 0)))
+    if not in_order:
+        order = np.lexsort((t, seg))
+        out = {k: v[order] for k, v in out.items()}
+    return out
+
+
+def com_offset_m(wh: Warehouse, source_sha256: str) -> float:
+    """The header's centre-of-mass offset, as the ingested samples carry it (com_m - height_m)."""
+    row = wh.con.execute(
+        "SELECT com_m - height_m FROM pot_samples WHERE source_sha256 = ? LIMIT 1", [source_sha256]
+    ).fetchall()
+    return float(row[0][0]) if row else 0.0
+
+
+def pot_gaps(wh: Warehouse, source_sha256: str) -> dict[str, np.ndarray]:
+    """Dropped-packet gaps of one pot log; `damaged_lines` is 0 where the ingest does not say."""
+    damaged = "damaged_lines" if _has_column(wh, "pot_gaps", "damaged_lines") else "0"
+    return wh.con.execute(
+        f"SELECT t_before_s, t_after_s, {damaged} AS damaged_lines FROM pot_gaps"
+        " WHERE source_sha256 = ? ORDER BY t_before_s", [source_sha256]
+    ).fetchnumpy()
+
+
+def experiment_protocol_ids(wh: Warehouse) -> dict[str, str]:
+    """experiment_id -> protocol_id, from the experiment sheets when they are ingested."""
+    if not (_has_table(wh, "experiments_raw") and _has_column(wh, "experiments_raw", "protocol_id")):
+        return {}
+    rows = wh.con.execute(
+        "SELECT experiment_id, any_value(protocol_id) FROM experiments_raw WHERE protocol_id IS NOT NULL"
+        " GROUP BY experiment_id"
+    ).fetchall()
+    return {e: p for e, p in rows}
+
+
+def mark_stale_detections(wh: Warehouse, current_sha256: list[str]) -> int:
+    """Mark detections of pot-log versions that are no longer current; returns how many changed."""
+    with wh.transaction() as con:
+        con.execute("CREATE OR REPLACE TEMP TABLE current_pot (sha TEXT)")
+        if current_sha256:
+            con.executemany("INSERT INTO current_pot VALUES (?)", [[s] for s in current_sha256])
+        n = con.execute(
+            "UPDATE jump_detections SET stale = TRUE"
+            " WHERE NOT stale AND source_sha256 NOT IN (SELECT sha FROM current_pot)"
+        ).fetchone()[0]
+        con.execute("DROP TABLE current_pot")
+    return int(n)
+
+
+def replace_detections(wh: Warehouse, source_sha256: str, detections: pd.DataFrame) -> None:
+    """Store the detections of one pot-log version, replacing any earlier run on the same bytes."""
+    frame = detections.loc[:, list(_DETECTION_COLUMNS)].astype(object)
+    frame = frame.where(pd.notna(frame), None)
+    with wh.transaction() as con:
+        con.execute("DELETE FROM jump_detections WHERE source_sha256 = ?", [source_sha256]).fetchall()
+        if len(frame):
+            con.register("new_detections", frame)
+            con.execute(
+                f"INSERT INTO jump_detections ({', '.join(_DETECTION_COLUMNS)})"
+                f" SELECT {', '.join(_DETECTION_COLUMNS)} FROM new_detections"
+            ).fetchall()
+            con.unregister("new_detections")
+
+
+def _require_jumps(wh: Warehouse) -> None:
+    if not _has_table(wh, "jumps"):
+        raise HopstudyError(f"{wh.path}: no jumps in this warehouse yet (run `hopstudy jumps`)")
+
+
+def jumps_frame(wh: Warehouse) -> pd.DataFrame:
+    """The `jumps` view, pending jumps first, then the decided ones, each in experiment/jump order."""
+    _require_jumps(wh)
+    return wh.query_df(
+        "SELECT * FROM jumps ORDER BY decision <> 'pending', experiment_id, jump_index"
+    )
+
+
+def jump_row(wh: Warehouse, jump_id: str) -> dict | None:
+    """One current jump from the `jumps` view, or None."""
+    _require_jumps(wh)
+    frame = wh.query_df("SELECT * FROM jumps WHERE jump_id = ?", [jump_id])
+    return None if frame.empty else frame.iloc[0].to_dict()
+
+
+def insert_decisions(wh: Warehouse, rows: list[dict], decided_at: datetime) -> int:
+    """Append decisions (jump_id, signal_sha256, decision, reason, decided_by, method)."""
+    if not rows:
+        return 0
+    with wh.transaction() as con:
+        con.executemany(
+            "INSERT INTO review_decisions (jump_id, signal_sha256, decision, reason, decided_by, decided_at, method)"
+            " VALUES (?, ?, ?, ?, ?, ?, ?)",
+            [[r["jump_id"], r["signal_sha256"], r["decision"], r.get("reason"), r["decided_by"], decided_at,
+              r["method"]] for r in rows],
+        )
+    return len(rows)
+
+
+def pending_unflagged(wh: Warehouse) -> pd.DataFrame:
+    """Pending jumps with no automatic flag: jump_id, signal_sha256."""
+    return wh.query_df(
+        "SELECT jump_id, signal_sha256 FROM jumps WHERE decision = 'pending' AND auto_flags = ''"
+        " ORDER BY experiment_id, jump_index"
+    )
+
+
+def decision_history(wh: Warehouse, jump_id: str) -> pd.DataFrame:
+    """Every decision ever made on a jump id, oldest first (including those on older signals)."""
+    return wh.query_df(
+        "SELECT decision_id, jump_id, signal_sha256, decision, reason, decided_by, decided_at, method"
+        " FROM review_decisions WHERE jump_id = ? ORDER BY decided_at, decision_id", [jump_id]
+    )
