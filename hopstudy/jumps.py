@@ -58,6 +58,8 @@ class Settings:
     fit_rms_max_m: float = 0.0008
     min_flight_samples: int = 20
     min_rise_m: float = 0.005
+    min_after_apex_s: float = 0.008
+    flight_g_tolerance_frac: float = 0.5
     g_m_per_s2: float = G_M_PER_S2
 
 
@@ -271,7 +273,7 @@ def _one_jump(t: np.ndarray, h: np.ndarray, ib: int, lo_limit: int, hi_limit: in
     i_lo0 = ib + int(np.argmax(after))
     down = np.flatnonzero(va[i_lo0 - a:] <= 0.0)
     if down.size == 0:
-        flags.add("no_apex")
+        flags.update(("no_flight", "no_apex"))
         vals.update(out)
         return _Found({**vals, "first": first, "last": last}, flags)
     i_ap0 = i_lo0 + int(down[0])
@@ -313,12 +315,14 @@ def _one_jump(t: np.ndarray, h: np.ndarray, ib: int, lo_limit: int, hi_limit: in
     out.update(t_liftoff_s=float(t_lo), t_apex_s=float(t_apex), t_catch_s=float(t_catch), liftoff_m=h_lo,
                apex_m=float(apex), flight_s=float(flight), stance_s=float(t_lo - t_td), rise_m=float(rise),
                ballistic_rise_m=float(ballistic), apex_fit_rms_m=rms)
-    if n_flight < s.min_flight_samples or rise < s.min_rise_m:
+    fitted_g = -2.0 * coeffs[2]
+    if (n_flight < s.min_flight_samples or rise < s.min_rise_m
+            or abs(fitted_g - g) > s.flight_g_tolerance_frac * g):
         flags.add("no_flight")
     in_flight = slice(int(np.searchsorted(t, t_lo)), last + 1)
     top = float(h[in_flight].max()) if in_flight.stop > in_flight.start else nan
     t_after = t_catch - t_apex
-    if (not (t_lo < t_apex < t_catch) or t_after < 0.004 or rms > s.fit_rms_max_m
+    if (not (t_lo < t_apex < t_catch) or t_after < s.min_after_apex_s or rms > s.fit_rms_max_m
             or not abs(top - apex) <= s.plateau_tolerance_m):
         flags.add("no_apex")
     if abs(rise - ballistic) > max(s.ballistic_tolerance_m, s.ballistic_tolerance_frac * abs(rise)):
