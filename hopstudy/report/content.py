@@ -168,7 +168,7 @@ def _quality_section(wh, known: set[str], tables: dict[str, pd.DataFrame | None]
         by_kind = cur.groupby("kind").agg(files=("path", "count"), lines_total=("lines_total", "sum"),
                                           lines_damaged=("lines_damaged", "sum")).reset_index()
         by_kind["damaged_pct"] = 100 * by_kind["lines_damaged"] / by_kind["lines_total"].where(by_kind["lines_total"] > 0)
-        damaged = cur[cur["lines_damaged"] > 0].sort_values("lines_damaged", ascending=False)
+        damaged = _relative_paths(cur[cur["lines_damaged"] > 0].sort_values("lines_damaged", ascending=False))[0]
     kinds = build_table(
         "raw_kinds", "Raw files by kind", by_kind,
         [("kind", "kind", T), ("files", "files", I), ("lines_total", "lines", I),
@@ -178,6 +178,7 @@ def _quality_section(wh, known: set[str], tables: dict[str, pd.DataFrame | None]
     damaged_table = build_table(
         "damaged_files", "Damaged lines per file", damaged,
         [("path", "file", T), ("kind", "kind", T), ("lines_total", "lines", I), ("lines_damaged", "damaged", I)],
+        caption="Files with damaged lines, most damaged first (paths relative to the raw folder they share).",
         missing="No damaged lines in any current file.", limit=25)
     reasons = build_table(
         "damage_reasons", "Why lines were counted as damaged", report_sql.damage_reasons(wh, known),
@@ -542,23 +543,26 @@ def _trajectories(proto: dict | None, mode: str | None) -> dict:
             "leg": float(content.get("robot", {}).get("leg_neutral_m", 0.27))}
 
 
+def _relative_paths(raw: pd.DataFrame | None) -> tuple[pd.DataFrame | None, str]:
+    """Paths relative to the folder they share (and that folder), so long absolute paths do not wrap."""
+    if raw is None or raw.empty:
+        return raw, ""
+    try:
+        root = os.path.commonpath([os.path.dirname(p) for p in raw["path"]])
+    except ValueError:
+        return raw, ""
+    if not root or root == os.sep:
+        return raw, ""
+    return raw.assign(path=[os.path.relpath(p, root) for p in raw["path"]]), root
+
+
 def _provenance(wh, known: set[str], plan: dict | None, proto: dict | None, now: datetime,
                 analysis_runs: pd.DataFrame | None) -> dict:
-    raw = report_sql.raw_files(wh, known)
-    root = ""
-    if raw is not None and not raw.empty:
-        try:
-            root = os.path.commonpath([os.path.dirname(p) for p in raw["path"]])
-        except ValueError:
-            root = ""
-        if root and root != os.sep:
-            raw = raw.assign(path=[os.path.relpath(p, root) for p in raw["path"]])
-        else:
-            root = ""
+    raw, root = _relative_paths(report_sql.raw_files(wh, known))
     table = build_table(
         "raw_files", "Raw files", raw,
-        [("path", "file", T), ("kind", "kind", T), ("bytes", "bytes", I), ("lines_total", "lines", I),
-         ("lines_damaged", "damaged", I), ("status", "status", T), ("sha256", "SHA-256", T)],
+        [("path", "file", T), ("kind", "kind", T), ("bytes", "bytes", I), ("status", "status", T),
+         ("sha256", "SHA-256", T)],
         caption="Every raw file version ingested, with the SHA-256 of its bytes: each number in this report "
                 "traces back to these files" + (f" (paths relative to {root})." if root else "."),
         missing="No raw files ingested yet.")

@@ -106,7 +106,7 @@ def condition_means_figure(summary: pd.DataFrame, value: str, ylabel: str, name:
     if data.empty:
         return _empty(name, "No measurements yet for this figure.")
     data = data.assign(ad=pd.to_numeric(data["ad_coefficient_kg_per_s"], errors="coerce").fillna(0.0))
-    fig, axes = _figure(3.3)
+    fig, axes = _figure(3.4)
     ax = axes[0, 0]
     _apply_rc(ax)
     feet = _foot_keys(data["foot_radius_m"])
@@ -133,7 +133,8 @@ def condition_means_figure(summary: pd.DataFrame, value: str, ylabel: str, name:
     ax.set_ylabel(ylabel)
     if title:
         ax.set_title(title, loc="left")
-    ax.legend(loc="best", frameon=False, ncol=2)
+    ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.01), frameon=False, ncol=2, handlelength=2.6,
+              columnspacing=1.2, borderaxespad=0.0)
     return _svg(fig, name)
 
 

@@ -31,7 +31,7 @@ def fmt_p(v: Any) -> str:
         return DASH
     v = float(v)
     if v < 0.001:
-        return "< 0.001"
+        return "<\u00a00.001"
     return f"{v:.3f}"
 
 
@@ -56,15 +56,15 @@ def fmt_int(v: Any) -> str:
 
 
 def fmt_foot(v: Any) -> str:
-    return DASH if _is_missing(v) else f"{float(v) * 1000:.0f} mm"
+    return DASH if _is_missing(v) else f"{float(v) * 1000:.0f}\u00a0mm"
 
 
 def fmt_stiffness(v: Any) -> str:
-    return "pooled" if _is_missing(v) else f"{float(v):,.0f} N/m"
+    return "pooled" if _is_missing(v) else f"{float(v):,.0f}\u00a0N/m"
 
 
 def fmt_ad(v: Any) -> str:
-    return "pooled" if _is_missing(v) else ("CE" if float(v) == 0 else f"{float(v):,.0f} kg/s")
+    return "pooled" if _is_missing(v) else ("CE" if float(v) == 0 else f"{float(v):,.0f}\u00a0kg/s")
 
 
 def fmt_mm(v: Any) -> str:
