@@ -32,7 +32,9 @@ def _worker(mode: str, db: str, paths: list[str]) -> None:
         from hopstudy.ingest.stage import ingest_paths
         from hopstudy.ingest.stringpot import read_pot_log
 
-        read_pot_log(Path(paths[0]).read_bytes()[:20000])  # compiled kernel loaded before timing
+        warm = (b"# hopstudy-stringpot 1\n# rate_hz: 1000\n# counts_per_m: 6826.67\n# zero_counts: 0\n"
+                b"# com_offset_m: -0.05\nseq,t_ms,counts,mode\n0,0,2867,0\n1,1,2867,0\n")
+        read_pot_log(warm)  # compiled kernels loaded before timing
         t0 = time.perf_counter()
         report = ingest_paths(wh, [Path(p) for p in paths])
         elapsed = time.perf_counter() - t0
