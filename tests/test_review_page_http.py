@@ -217,9 +217,10 @@ def test_busy_warehouse_answers_503_json(server, review_wh):
 
 
 def test_review_command_serves_the_page_on_loopback(review_wh):
-    env = {**os.environ, "USER": "lab-ana", "PYTHONUNBUFFERED": "1"}
+    env = {**os.environ, "USER": "lab-ana", "LOGNAME": "lab-ana", "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "hopstudy", "review", "--no-browser", "--port", "0", "--warehouse", str(review_wh.path)],
+        [sys.executable, "-m", "hopstudy", "review", "--no-browser", "--port", "0", "--by", "lab-bo",
+         "--warehouse", str(review_wh.path)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
     )
     try:
@@ -231,7 +232,7 @@ def test_review_command_serves_the_page_on_loopback(review_wh):
         con.request("GET", "/api/queue")
         queue = json.loads(con.getresponse().read())
         con.close()
-        assert queue["reviewer"] == "lab-ana" and queue["progress"]["total"] == len(review_wh.jump_ids)
+        assert queue["reviewer"] == "lab-bo" and queue["progress"]["total"] == len(review_wh.jump_ids)
     finally:
         proc.send_signal(signal.SIGINT)
         try:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import getpass
-import importlib.util
 import json
 from pathlib import Path
 from typing import Annotated
@@ -112,14 +111,11 @@ def review(
         out.print(f"{r.n_accepted} unflagged pending jumps accepted by {r.decided_by}"
                   f" at {r.decided_at:%Y-%m-%d %H:%M:%S} UTC")
     else:
-        if importlib.util.find_spec("hopstudy.review.server") is None:
-            _fail("the review page is not part of this installation yet (hopstudy.review.server is missing);"
-                  " use --list, --accept, --reject or --accept-unflagged")
         from hopstudy.review import server
         from hopstudy.store.db import default_warehouse_path
 
         path = warehouse if warehouse is not None else default_warehouse_path()
-        stage(lambda: server.serve(path, port, not no_browser))
+        stage(lambda: server.serve(path, port, not no_browser, reviewer=who))
 
 
 def _fail(message: str) -> None:
