@@ -14,6 +14,7 @@ never overwritten.
 
 from __future__ import annotations
 
+import csv
 import json
 import shutil
 import time
@@ -22,6 +23,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from hopstudy.errors import HopstudyError
@@ -109,6 +111,53 @@ def _prepare(workdir: Path, warehouse: Path | None, seed: int) -> tuple[Path, Pa
     wh_path.parent.mkdir(parents=True, exist_ok=True)
     marker.write_text(json.dumps({"warehouse": str(wh_path.resolve()), "seed": seed}), encoding="utf-8")
     return raw_dir, wh_path
+
+
+@dataclass(frozen=True)
+class Deviations:
+    """What the synthetic lab did differently from the plan (so the report has deviations to show)."""
+
+    slots: pd.DataFrame
+    missing: str
+    reordered: tuple[str, str]
+    unplanned: str
+
+
+def lab_deviations(slots: pd.DataFrame, seed: int) -> Deviations:
+    """The slots as the synthetic lab ran them: one AD experiment skipped, two swapped within a day,
+    one extra CE control added (noted on the sheet as unplanned)."""
+    rng = np.random.default_rng(seed + 17)
+    run = slots.sort_values(["day", "slot"]).reset_index(drop=True)
+    days = sorted(run["day"].unique())
+    ad = run[run["controller"] == "AD"]
+    skip_day, swap_day, extra_day = (days[len(days) // 3], days[len(days) // 2], days[(2 * len(days)) // 3])
+    skip = ad[ad["day"] == skip_day].sample(1, random_state=rng.integers(1 << 31)).index[0]
+    missing = str(run.loc[skip, "experiment_id"])
+    pair = ad[ad["day"] == swap_day].sort_values("slot")
+    first = pair.index[0]
+    second = next(i for i in pair.index[1:] if pair.loc[i, "condition_id"] != pair.loc[first, "condition_id"])
+    swapped = (str(run.loc[first, "experiment_id"]), str(run.loc[second, "experiment_id"]))
+    run.loc[[first, second], "slot"] = run.loc[[second, first], "slot"].to_numpy()
+    ce = run[(run["day"] == extra_day) & (run["controller"] == "CE")].iloc[[0]].copy()
+    extra_id = f"D{int(extra_day):02d}-X1"
+    ce["experiment_id"] = extra_id
+    ce["slot"] = int(run.loc[run["day"] == extra_day, "slot"].max()) + 1
+    run = pd.concat([run.drop(index=skip), ce], ignore_index=True).sort_values(["day", "slot"])
+    return Deviations(run.reset_index(drop=True), missing, swapped, extra_id)
+
+
+def _note_unplanned(sheet: Path, experiment_id: str) -> None:
+    """Write the lab's note on the unplanned run's sheet row (ingest requires it to start 'unplanned:')."""
+    with sheet.open(newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    fields = list(rows[0].keys())
+    for row in rows:
+        if row["experiment_id"] == experiment_id:
+            row["notes"] = "unplanned: extra CE control after the battery was swapped"
+    with sheet.open("w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fields, lineterminator="\n")
+        w.writeheader()
+        w.writerows(rows)
 
 
 def sweep_grid(size: DemoSize) -> pd.DataFrame:
@@ -222,7 +271,7 @@ def run_demo(workdir: str | Path = ".", warehouse: str | Path | None = None, see
     from hopstudy.runsheet import write_run_sheet
     from hopstudy.sim.sweep import predict_protocol, run_sweep
     from hopstudy.store import Warehouse, report_sql, sim_sql
-    from hopstudy.synth.study import write_study
+    from hopstudy.synth.study import StudyEffects, write_study
 
     if size not in SIZES:
         raise HopstudyError(f"demo: size must be 'full' or 'small', not {size!r}")
@@ -243,9 +292,13 @@ def run_demo(workdir: str | Path = ".", warehouse: str | Path | None = None, see
             write_run_sheet(plan, protocol, work / "reports" / "run-sheets" / f"demo-{seed}")
             note(f"{len(plan.slots)} experiments, {len(protocol.conditions())} conditions")
         with steps.step("synth", f"Write the synthetic study to {raw_dir.relative_to(work)}") as note:
-            truth = write_study(raw_dir, plan, protocol, seed, pot_duration_s=shape.pot_duration_s,
-                                pot_every=shape.pot_every)
-            note(f"{len(truth.pot_truths)} pot logs of {shape.pot_duration_s:g} s")
+            deviations = lab_deviations(plan.slots, seed)
+            truth = write_study(raw_dir, deviations.slots, protocol, seed, StudyEffects(nonpositive_experiments=1),
+                                pot_duration_s=shape.pot_duration_s, pot_every=shape.pot_every)
+            _note_unplanned(truth.sheet_path, deviations.unplanned)
+            note(f"{len(truth.experiments)} runs, {len(truth.pot_truths)} pot logs of {shape.pot_duration_s:g} s;"
+                 f" {deviations.missing} skipped, {' and '.join(deviations.reordered)} swapped,"
+                 f" {deviations.unplanned} unplanned")
         with steps.step("ingest", "Ingest sheet, charger logs, passive draw and pot logs") as note:
             ingested = ingest_paths(wh, [raw_dir], protocol=protocol)
             note(f"{len(ingested.files)} files")

@@ -22,9 +22,15 @@ def test_small_demo_from_nothing_ends_with_report_paths():
     assert (run.workdir / "raw" / "demo" / str(SEED) / "sheet.csv").is_file()
     con = duckdb.connect(str(run.warehouse), read_only=True)
     try:
-        planned = con.execute("SELECT count(*) FROM plan_slots").fetchone()[0]
-        ran = con.execute("SELECT count(DISTINCT experiment_id) FROM experiments").fetchone()[0]
-        assert planned == ran > 0
+        planned = {r[0] for r in con.execute("SELECT experiment_id FROM plan_slots").fetchall()}
+        ran = {r[0] for r in con.execute("SELECT experiment_id FROM experiments").fetchall()}
+        assert len(planned - ran) == 1 and len(ran - planned) == 1
+        (extra,) = ran - planned
+        assert extra.endswith("-X1")
+        assert con.execute("SELECT bool_and(unplanned) FROM experiments WHERE experiment_id = ?",
+                           [extra]).fetchone()[0]
+        assert con.execute("SELECT count(*) FROM experiments WHERE status = 'excluded_nonpositive_charge'"
+                           ).fetchone()[0] == 1
         kinds = dict(con.execute("SELECT kind, count(*) FROM raw_files GROUP BY 1").fetchall())
         assert set(kinds) == {"sheet", "charger", "passive", "pot"}
         who = con.execute("SELECT DISTINCT decided_by FROM jumps WHERE decision <> 'pending'").fetchall()
@@ -40,6 +46,10 @@ def test_small_demo_from_nothing_ends_with_report_paths():
         assert con.execute("SELECT count(*) FROM table4_savings").fetchone()[0] == 4
     finally:
         con.close()
+    html = run.html.read_text(encoding="utf-8")
+    (missing,) = planned - ran
+    for text in (missing, extra, "missing", "unplanned", "reordered", "hopstudy demo"):
+        assert text in html
 
 
 def test_demo_rerun_in_the_same_folder_starts_fresh():

@@ -149,10 +149,12 @@ def _plan_section(wh, plan: dict | None) -> dict:
     count_rows = [(s, int(counts.get(s, 0))) for s in order if s in counts.index or s in ("ran", "missing")]
     dev = pva[pva["status"] != "ran"].copy()
     dev = dev.sort_values(["status", "day", "slot"], na_position="last")
+    dev["code"] = [str(c).split(":", 1)[-1] if isinstance(c, str) else "" for c in dev["condition_id"]]
+    dev["first_date"] = [d.date().isoformat() if hasattr(d, "date") and pd.notna(d) else "" for d in dev["first_date"]]
     table = build_table(
         "deviations", "Deviations from the plan", dev,
         [("experiment_id", "experiment", T), ("status", "status", T), ("day", "planned day", I),
-         ("slot", "slot", I), ("condition_id", "condition", T), ("runs", "runs", I), ("first_date", "first run", T)],
+         ("slot", "slot", I), ("code", "condition", T), ("runs", "runs", I), ("first_date", "first run", T)],
         caption="Every planned slot that did not run exactly as planned, and every unplanned run.",
         missing="None: every planned experiment ran once, in its planned order.", limit=60)
     return {"present": True, "plan": plan, "counts": count_rows, "text": "", "deviations": table,
