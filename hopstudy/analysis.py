@@ -332,9 +332,9 @@ def _savings(plan: _Plan, ce: _Sample, ad: _Sample) -> dict[str, Any]:
                            n_boot=N_BOOT)
     return {
         "savings_pct": fie.savings_pct, "ci_low_pct": fie.ci_low_pct, "ci_high_pct": fie.ci_high_pct,
-        "confidence": CONFIDENCE, "fieller_g": fie.g, "delta_se_pct": dlt.se_pct,
-        "delta_ci_low_pct": dlt.ci_low_pct, "delta_ci_high_pct": dlt.ci_high_pct,
-        "bootstrap_ci_low_pct": boot.ci_low_pct, "bootstrap_ci_high_pct": boot.ci_high_pct,
+        "ci_method": "fieller", "confidence": CONFIDENCE, "fieller_g": fie.g, "delta_se_pct": dlt.se_pct,
+        "delta_low_pct": dlt.ci_low_pct, "delta_high_pct": dlt.ci_high_pct,
+        "bootstrap_low_pct": boot.ci_low_pct, "bootstrap_high_pct": boot.ci_high_pct,
         "bootstrap_seed": plan.seed, "n_boot": N_BOOT,
         "_note": _join_notes(fie.note, dlt.note, boot.note),
     }
@@ -541,13 +541,15 @@ def _jump_counts(data: _Data) -> pd.DataFrame:
     """Per condition: detected, accepted, rejected and pending jumps (paper: 185-272 accepted)."""
     live = data.experiments[data.experiments["status"] != "stale"]
     j = data.jumps
+    tally = pd.crosstab(j["condition_id"], j["decision"]) if len(j) else pd.DataFrame()
+    used = j[(j["decision"] == "accepted") & (j["experiment_status"] == "ok")].groupby("condition_id").size()
+    exps_of = {cid: g for cid, g in live.groupby("condition_id")}
     rows = []
     for cid, c in data.conditions.iterrows():
-        exps = live[live["condition_id"] == cid]
-        mine = j[j["condition_id"] == cid]
-        decision = mine["decision"]
-        accepted_used = int(((decision == "accepted") & (mine["experiment_status"] == "ok")).sum())
-        detected = len(mine)
+        exps = exps_of.get(cid, live.iloc[:0])
+        counts = tally.loc[cid] if cid in tally.index else pd.Series(dtype=int)
+        n = {d: int(counts.get(d, 0)) for d in ("accepted", "rejected", "pending")}
+        detected = int(counts.sum())
         note = None
         if not data.has_jumps:
             note = "no jumps in the warehouse yet (run `hopstudy jumps`)"
@@ -555,17 +557,16 @@ def _jump_counts(data: _Data) -> pd.DataFrame:
             note = "no experiments of this condition yet"
         elif detected == 0:
             note = "no jumps detected for this condition's experiments"
-        elif (decision == "pending").any():
-            note = f"{int((decision == 'pending').sum())} jump(s) still pending review"
+        elif n["pending"]:
+            note = f"{n['pending']} jump(s) still pending review"
         rows.append({
             "condition_id": cid, "code": c["code"], "foot_radius_m": c["foot_radius_m"],
             "extension_stiffness_n_per_m": c["extension_stiffness_n_per_m"], "extension_gain": c["extension_gain"],
             "controller": c["controller"], "ad_coefficient_kg_per_s": _none_if_nan(c["ad_coefficient_kg_per_s"]),
             "ad_gain": _none_if_nan(c["ad_gain"]), "n_experiments": int(exps["experiment_id"].nunique()),
-            "n_experiments_ok": int((exps["status"] == "ok").sum()), "detected": detected,
-            "accepted": int((decision == "accepted").sum()), "rejected": int((decision == "rejected").sum()),
-            "pending": int((decision == "pending").sum()), "accepted_used": accepted_used,
-            "accepted_share": (decision == "accepted").sum() / detected if detected else None,
+            "n_experiments_ok": int((exps["status"] == "ok").sum()), "detected": detected, **n,
+            "accepted_used": int(used.get(cid, 0)),
+            "accepted_share": n["accepted"] / detected if detected else None,
             "note": note, "input_ids": sorted(exps["experiment_id"].astype(str).unique().tolist()),
         })
     return _frame(rows)
@@ -689,7 +690,9 @@ def _prediction_rows(data: _Data, tables: dict[str, pd.DataFrame]) -> list[dict[
                 if n == 0:
                     notes.append("no usable experiments for this condition")
                 rows.append({
-                    "kind": "condition", "prediction": basis, "condition_id": cid, "code": c["code"],
+                    "kind": "condition", "prediction": None,
+                    "statement": f"simulator prediction beside the measured mean; predicted savings from {basis}",
+                    "condition_id": cid, "code": c["code"],
                     "foot_radius_m": foot, "extension_stiffness_n_per_m": data.stiffness(gain),
                     "controller": c["controller"], "ad_coefficient_kg_per_s": _none_if_nan(c["ad_coefficient_kg_per_s"]),
                     "n": n, "measured_mean_j": mean, "measured_sd_j": sd,

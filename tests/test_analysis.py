@@ -133,7 +133,7 @@ def test_every_table_filled_on_the_full_design(study):
         assert frame["p_value"].notna().all(), name
         assert frame["input_ids"].map(len).gt(0).all(), name
     t4 = read_result(wh, "table4_savings")
-    assert t4[["ci_low_pct", "ci_high_pct", "delta_ci_low_pct", "bootstrap_ci_high_pct"]].notna().all().all()
+    assert t4[["ci_low_pct", "ci_high_pct", "delta_low_pct", "bootstrap_high_pct"]].notna().all().all()
     assert ((t4["ci_low_pct"] < t4["savings_pct"]) & (t4["savings_pct"] < t4["ci_high_pct"])).all()
     assert (t4["bootstrap_seed"] == study["protocol"].analysis.bootstrap_seed).all()
     t5 = read_result(wh, "table5_foot_size")

@@ -62,10 +62,10 @@ CREATE TABLE table4_savings AS
 SELECT foot_radius_m, extension_stiffness_n_per_m, extension_gain, n_ad, n_ce, mean_ad, mean_ce, sd_ad, sd_ce,
        se_ad, se_ce,
        CAST(NULL AS DOUBLE) AS savings_pct, CAST(NULL AS DOUBLE) AS ci_low_pct,
-       CAST(NULL AS DOUBLE) AS ci_high_pct, CAST(NULL AS DOUBLE) AS confidence,
+       CAST(NULL AS DOUBLE) AS ci_high_pct, CAST(NULL AS TEXT) AS ci_method, CAST(NULL AS DOUBLE) AS confidence,
        CAST(NULL AS DOUBLE) AS fieller_g, CAST(NULL AS DOUBLE) AS delta_se_pct,
-       CAST(NULL AS DOUBLE) AS delta_ci_low_pct, CAST(NULL AS DOUBLE) AS delta_ci_high_pct,
-       CAST(NULL AS DOUBLE) AS bootstrap_ci_low_pct, CAST(NULL AS DOUBLE) AS bootstrap_ci_high_pct,
+       CAST(NULL AS DOUBLE) AS delta_low_pct, CAST(NULL AS DOUBLE) AS delta_high_pct,
+       CAST(NULL AS DOUBLE) AS bootstrap_low_pct, CAST(NULL AS DOUBLE) AS bootstrap_high_pct,
        CAST(NULL AS BIGINT) AS bootstrap_seed, CAST(NULL AS INTEGER) AS n_boot,
        * EXCLUDE (foot_radius_m, extension_stiffness_n_per_m, extension_gain, n_ad, n_ce, mean_ad, mean_ce,
                   sd_ad, sd_ce, se_ad, se_ce)
@@ -98,9 +98,9 @@ CREATE TABLE pooled_by_stiffness AS
 SELECT extension_stiffness_n_per_m, extension_gain, n_ad, n_ce, mean_ad, mean_ce, sd_ad, sd_ce, se_ad, se_ce,
        savings_pct, ci_low_pct, ci_high_pct,
        * EXCLUDE (foot_radius_m, extension_stiffness_n_per_m, extension_gain, n_ad, n_ce, mean_ad, mean_ce,
-                  sd_ad, sd_ce, se_ad, se_ce, savings_pct, ci_low_pct, ci_high_pct, confidence, fieller_g,
-                  delta_se_pct, delta_ci_low_pct, delta_ci_high_pct, bootstrap_ci_low_pct,
-                  bootstrap_ci_high_pct, bootstrap_seed, n_boot)
+                  sd_ad, sd_ce, se_ad, se_ce, savings_pct, ci_low_pct, ci_high_pct, ci_method, confidence, fieller_g,
+                  delta_se_pct, delta_low_pct, delta_high_pct, bootstrap_low_pct,
+                  bootstrap_high_pct, bootstrap_seed, n_boot)
 FROM table4_savings LIMIT 0;
 
 -- input_ids are jump ids; n_ad / n_ce count accepted jumps, n_experiments_* the experiments they came from.
