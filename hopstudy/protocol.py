@@ -124,7 +124,7 @@ class DailyChecks(_Strict):
     oil_rod: bool = True
 
     @model_validator(mode="after")
-    def _ordered(self) -> "DailyChecks":
+    def _ordered(self) -> DailyChecks:
         if self.discharge_jumps_min > self.discharge_jumps_max:
             raise ValueError("discharge_jumps_min is larger than discharge_jumps_max")
         _in_range("rail_max_tilt_deg", self.rail_max_tilt_deg, 0.01, 45, "deg")
@@ -139,7 +139,7 @@ class Battery(_Strict):
     end_voltage_tolerance_v: PositiveFloat = 0.3
 
     @model_validator(mode="after")
-    def _per_cell(self) -> "Battery":
+    def _per_cell(self) -> Battery:
         for name in ("storage_voltage_v", "conversion_voltage_v"):
             per_cell = getattr(self, name) / self.cells
             if not 2.0 <= per_cell <= 4.5:
@@ -197,7 +197,7 @@ class Robot(_Strict):
     motors: str = ""
 
     @model_validator(mode="after")
-    def _leg(self) -> "Robot":
+    def _leg(self) -> Robot:
         if not self.leg_min_m < self.leg_neutral_m < self.leg_max_m:
             raise ValueError("leg_neutral_m must lie between leg_min_m and leg_max_m")
         _in_range("leg_max_m", self.leg_max_m, 0.01, 3.0, "m")
@@ -233,7 +233,7 @@ class Protocol(_Strict):
     robot: Robot
 
     @model_validator(mode="after")
-    def _consistent(self) -> "Protocol":
+    def _consistent(self) -> Protocol:
         if len(self.passive_draw.durations_min) < self.passive_draw.min_points:
             raise ValueError(
                 f"passive_draw.durations_min has {len(self.passive_draw.durations_min)} durations but"

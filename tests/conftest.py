@@ -33,6 +33,7 @@ def run_cli(*args: str, cwd: Path | None = None, env: dict | None = None, timeou
     """Run the real `hopstudy` command in a subprocess."""
     full_env = {**os.environ, **(env or {})}
     return subprocess.run(
-        [sys.executable, "-m", "hopstudy", *args], cwd=cwd, env=full_env, capture_output=True, text=True,
+        [sys.executable, "-m", "hopstudy", *args], check=False, cwd=cwd, env=full_env, capture_output=True,
+        text=True,
         timeout=timeout,
     )

@@ -39,7 +39,7 @@ def test_plan_then_sql_through_the_real_cli(tmp_path):
     res = run_cli("plan", str(PROTOCOL_PATH), "--days", "25", "--per-day", "12", "--order", "auto", "--seed", "3",
                   "--out", str(tmp_path / "sheets"), "--warehouse", str(wh))
     assert res.returncode == 0, res.stderr
-    html = [line for line in res.stdout.splitlines() if line.startswith("run sheet: ")][0].split(": ", 1)[1]
+    html = next(line for line in res.stdout.splitlines() if line.startswith("run sheet: ")).split(": ", 1)[1]
     assert (tmp_path / "sheets").exists() and html.endswith(".html")
     res = run_cli("sql", "SELECT count(*) AS n, count(DISTINCT condition_id) AS c FROM plan_slots",
                   "--format", "json", "--warehouse", str(wh))

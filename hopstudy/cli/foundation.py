@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -90,11 +91,7 @@ def sql(
     elif fmt == "json":
         typer.echo(json.dumps(json.loads(df.to_json(orient="records", date_format="iso")), indent=None))
     else:
-        table = Table(*[str(c) for c in df.columns])
-        for row in df.itertuples(index=False):
-            table.add_row(*["" if v is None or (isinstance(v, float) and v != v) else str(v) for v in row])
-        out.print(table)
-        out.print(f"({len(df)} rows)")
+        typer.echo(_plain_table(df))
 
 
 @app.command("export")
@@ -136,3 +133,50 @@ def import_cmd(
 
     rep = stage(run)
     out.print(f"imported {len(rep.tables)} tables ({sum(rep.tables.values())} rows) from {rep.directory}")
+
+
+@app.command()
+def status(
+    fmt: Annotated[str, typer.Option("--format", help="table or json.")] = "table",
+    warehouse: WarehouseOpt = None,
+) -> None:
+    """What is planned, run, ingested, damaged, pending review and stale.
+
+    Example: hopstudy status --format json
+    """
+    from hopstudy.status import study_status
+
+    st = stage(lambda: study_status(warehouse))
+    if fmt == "json":
+        typer.echo(json.dumps({"warehouse": st.warehouse, **st.sections, "analysis_stale": st.analysis_stale},
+                              default=str))
+    else:
+        for line in st.lines():
+            out.print(line, markup=False)
+
+
+def _cell(value) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return ""
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    if isinstance(value, (list, tuple)) or type(value).__name__ == "ndarray":
+        items = list(value)
+        shown = ", ".join(str(v) for v in items[:3])
+        return f"[{shown}{', ...' if len(items) > 3 else ''}] ({len(items)})"
+    return str(value)
+
+
+def _plain_table(df) -> str:
+    """Aligned text columns, nothing cut: wide results stay readable when piped or paged."""
+    cols = [str(c) for c in df.columns]
+    rows = [[_cell(v) for v in row] for row in df.itertuples(index=False)]
+    widths = [max([len(c)] + [len(r[i]) for r in rows]) for i, c in enumerate(cols)]
+    numeric = [df[c].dtype.kind in "iuf" for c in df.columns]
+
+    def fmt(values):
+        return "  ".join(v.rjust(w) if num else v.ljust(w) for v, w, num in zip(values, widths, numeric)).rstrip()
+
+    lines = [fmt(cols), "  ".join("-" * w for w in widths)] + [fmt(r) for r in rows]
+    lines.append(f"({len(rows)} rows)")
+    return "\n".join(lines)

@@ -74,4 +74,4 @@ def trajectory_file(grid, row: int, out_path, mode: str = "paper") -> Path:
     return out
 
 
-__all__ = ["PredictionRun", "predict_study", "trajectory_file", "sweep_file"]
+__all__ = ["PredictionRun", "predict_study", "sweep_file", "trajectory_file"]

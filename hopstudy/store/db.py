@@ -11,11 +11,12 @@ from __future__ import annotations
 import os
 import re
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Iterator
+from typing import Self
 
 import duckdb
 
@@ -69,7 +70,7 @@ class Warehouse:
     @classmethod
     def open(
         cls, path: str | Path | None = None, read_only: bool = False, wait_s: float = 3.0
-    ) -> "Warehouse":
+    ) -> Warehouse:
         """Open (creating and migrating if needed); wait up to `wait_s` for another process's lock."""
         target = Path(path) if path is not None else default_warehouse_path()
         if str(target) != ":memory:":
@@ -94,7 +95,7 @@ class Warehouse:
             wh.migrate()
         return wh
 
-    def __enter__(self) -> "Warehouse":
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:

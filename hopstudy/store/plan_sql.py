@@ -86,7 +86,8 @@ def ran_counts(wh: Warehouse, plan_id: str, before_day: int) -> dict[str, int]:
     if _relation_exists(wh, "experiments"):
         rows = wh.con.execute(
             "SELECT e.condition_id, count(*) FROM experiments e JOIN plan_slots s"
-            " ON s.plan_id = ? AND s.experiment_id = e.experiment_id WHERE s.day < ? GROUP BY 1",
+            " ON s.plan_id = ? AND s.experiment_id = e.experiment_id WHERE s.day < ? AND e.status <> 'stale'"
+            " GROUP BY 1",
             [plan_id, before_day],
         ).fetchall()
         if rows:

@@ -1,0 +1,74 @@
+"""Counts behind `hopstudy status`."""
+
+from __future__ import annotations
+
+import math
+
+from hopstudy.store.db import Warehouse
+
+
+def _exists(wh: Warehouse, name: str) -> bool:
+    return bool(wh.con.execute(
+        "SELECT count(*) FROM information_schema.tables WHERE table_name = ?", [name]).fetchone()[0])
+
+
+def _one(wh: Warehouse, sql: str) -> dict:
+    cur = wh.con.execute(sql)
+    names = [d[0] for d in cur.description]
+    row = cur.fetchone()
+    return {n: (int(v) if isinstance(v, (int, float)) and not math.isnan(v) else v) for n, v in zip(names, row)}
+
+
+def status_counts(wh: Warehouse) -> dict[str, dict]:
+    """Planned, run, ingested, damaged, reviewed and stale counts, section by section."""
+    out: dict[str, dict] = {}
+    out["plan"] = _one(wh, """
+        SELECT (SELECT count(*) FROM plans) AS plans,
+               coalesce((SELECT plan_id FROM plans ORDER BY created_at DESC LIMIT 1), '') AS latest_plan,
+               (SELECT count(*) FROM plan_slots WHERE plan_id = (SELECT plan_id FROM plans ORDER BY created_at DESC
+                LIMIT 1)) AS planned_experiments,
+               (SELECT count(DISTINCT day) FROM plan_slots WHERE plan_id = (SELECT plan_id FROM plans
+                ORDER BY created_at DESC LIMIT 1)) AS planned_days""")
+    if _exists(wh, "raw_files"):
+        out["raw_files"] = _one(wh, """
+            SELECT count(*) FILTER (WHERE status = 'current') AS current_files,
+                   count(*) FILTER (WHERE status = 'superseded') AS superseded_versions,
+                   count(*) FILTER (WHERE status = 'current' AND kind = 'sheet') AS sheets,
+                   count(*) FILTER (WHERE status = 'current' AND kind = 'charger') AS charger_logs,
+                   count(*) FILTER (WHERE status = 'current' AND kind = 'passive') AS passive_calibrations,
+                   count(*) FILTER (WHERE status = 'current' AND kind = 'pot') AS pot_logs,
+                   coalesce(sum(lines_total) FILTER (WHERE status = 'current'), 0) AS lines_total,
+                   coalesce(sum(lines_damaged) FILTER (WHERE status = 'current'), 0) AS lines_damaged,
+                   count(*) FILTER (WHERE status = 'current' AND lines_damaged > 0) AS files_with_damage
+            FROM raw_files""")
+    if _exists(wh, "experiments"):
+        out["experiments"] = _one(wh, """
+            SELECT count(*) FILTER (WHERE status <> 'stale') AS run,
+                   count(*) FILTER (WHERE status = 'ok') AS usable,
+                   count(*) FILTER (WHERE status NOT IN ('ok', 'stale')) AS excluded,
+                   count(*) FILTER (WHERE status = 'stale') AS stale,
+                   count(*) FILTER (WHERE unplanned AND status <> 'stale') AS unplanned
+            FROM experiments""")
+        if out["plan"]["latest_plan"]:
+            out["experiments"].update(_one(wh, f"""
+                SELECT count(*) AS missing FROM plan_slots s
+                WHERE s.plan_id = '{out["plan"]["latest_plan"]}'
+                  AND NOT EXISTS (SELECT 1 FROM experiments e WHERE e.experiment_id = s.experiment_id
+                                  AND e.status <> 'stale')"""))
+    if _exists(wh, "jumps"):
+        out["jumps"] = _one(wh, """
+            SELECT count(*) AS detected,
+                   count(*) FILTER (WHERE auto_flags <> '') AS flagged,
+                   count(*) FILTER (WHERE decision = 'pending') AS pending_review,
+                   count(*) FILTER (WHERE decision = 'accepted') AS accepted,
+                   count(*) FILTER (WHERE decision = 'rejected') AS rejected
+            FROM jumps""")
+        if _exists(wh, "jump_detections"):
+            out["jumps"].update(_one(wh, "SELECT count(*) FILTER (WHERE stale) AS stale_detections FROM jump_detections"))
+    if _exists(wh, "predictions"):
+        out["predictions"] = _one(wh, """
+            SELECT count(DISTINCT run_id) AS runs, count(*) AS points,
+                   count(*) FILTER (WHERE status <> 'ok') AS failed_points,
+                   count(*) FILTER (WHERE calibrated_joules IS NOT NULL) AS calibrated_points
+            FROM predictions""")
+    return out
