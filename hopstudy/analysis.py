@@ -165,7 +165,8 @@ def analyze(wh: Warehouse, protocol: Protocol | None = None) -> AnalysisReport:
     stats_sql.write_analysis(wh, run, tables)
     return AnalysisReport(
         analysis_run_id=run_id, created_at=created, input_hash=digest, protocol_id=protocol.protocol_id,
-        data_protocol_id=data.data_protocol_id, hopstudy_version=hopstudy.__version__, alpha=plan.alpha, two_sample_procedure=plan.procedure,
+        data_protocol_id=data.data_protocol_id, hopstudy_version=hopstudy.__version__, alpha=plan.alpha,
+        two_sample_procedure=plan.procedure,
         n_experiments_used=len(data.used), n_experiments_excluded=len(data.experiments) - len(data.used),
         n_jumps_used=len(data.accepted), table_rows=table_rows, note_rows=note_rows,
         exploratory_tables=tuple(exploratory), elapsed_s=time.perf_counter() - started, tables=tables)
@@ -455,9 +456,11 @@ def _table5(data: _Data, plan: _Plan) -> pd.DataFrame:
             if ad is None:
                 row["ad_coefficient_kg_per_s"], row["ad_gain"] = None, None
             if one_foot:
-                row["note"] = _join_notes("the protocol has a single foot size; no foot-size comparison", row["note"])
+                row["note"] = _join_notes("the protocol has a single foot size; no foot-size comparison",
+                                          row["note"])
             elif extra:
-                row["note"] = _join_notes(f"{len(data.feet)} foot sizes: largest vs smallest compared", row["note"])
+                row["note"] = _join_notes(f"{len(data.feet)} foot sizes: largest vs smallest compared",
+                                          row["note"])
             rows.append(row)
     frame = _frame(rows)
     if frame.empty:
@@ -500,7 +503,8 @@ def _heights(data: _Data, plan: _Plan) -> pd.DataFrame:
                 if not data.has_jumps:
                     row["note"] = _join_notes("no jumps in the warehouse yet (run `hopstudy jumps`)", row["note"])
                 elif not ad[1] or not ce[1]:
-                    row["note"] = _join_notes("no accepted jumps for this comparison (review pending?)", row["note"])
+                    row["note"] = _join_notes("no accepted jumps for this comparison (review pending?)",
+                                              row["note"])
                 rows.append(row)
     return _adjust(_frame(rows))
 
@@ -520,7 +524,8 @@ def _several_starts(data: _Data, plan: _Plan) -> pd.DataFrame:
         rows.append({"scope": "condition", "condition_id": cid, "code": c["code"],
                      "foot_radius_m": c["foot_radius_m"],
                      "extension_stiffness_n_per_m": c["extension_stiffness_n_per_m"],
-                     "controller": c["controller"], "ad_coefficient_kg_per_s": _none_if_nan(c["ad_coefficient_kg_per_s"]),
+                     "controller": c["controller"],
+                     "ad_coefficient_kg_per_s": _none_if_nan(c["ad_coefficient_kg_per_s"]),
                      **_two_sample(plan, a, b, labels=("several", "one"))})
     ids = used["experiment_id"].astype(str)
     values = used["joules_per_jump"].to_numpy(float)
@@ -644,9 +649,11 @@ def _predictions_vs_results(data: _Data, plan: _Plan, tables: dict[str, pd.DataF
                              f"{s_small.iloc[0]:.1f} % vs {s_large.iloc[0]:.1f} %")
     if pairs:
         rows.append(_check("smaller_foot_saves_more", statement, wins == pairs,
-                           f"smaller foot saves more in {wins} of {pairs} stiffness x AD pairs: " + "; ".join(parts)))
+                           f"smaller foot saves more in {wins} of {pairs} stiffness x AD pairs: "
+                           + "; ".join(parts)))
     else:
-        rows.append(_check("smaller_foot_saves_more", statement, None, "", note="no pair with savings on both feet"))
+        rows.append(_check("smaller_foot_saves_more", statement, None, "",
+                           note="no pair with savings on both feet"))
 
     rows.extend(_prediction_rows(data, tables))
     return _frame(rows, ["prediction", "statement", "verdict", "holds", "evidence", "p_value", "condition_id"])
@@ -680,7 +687,8 @@ def _prediction_rows(data: _Data, tables: dict[str, pd.DataFrame]) -> list[dict[
                 sd = float(np.std(vals, ddof=1)) if n > 1 else NAN
                 have = cid in pred.index
                 raw = float(pred.loc[cid, "joules"]) if have else NAN
-                cal = float(pred.loc[cid, "calibrated_joules"]) if have and pd.notna(pred.loc[cid, "calibrated_joules"]) else NAN
+                cal = (float(pred.loc[cid, "calibrated_joules"])
+                       if have and pd.notna(pred.loc[cid, "calibrated_joules"]) else NAN)
                 off = (float(pred.loc[cid, "calibration_offset_j"])
                        if have and pd.notna(pred.loc[cid, "calibration_offset_j"]) else NAN)
                 this_pred = float(pred.loc[cid, basis]) if have else NAN
@@ -694,7 +702,8 @@ def _prediction_rows(data: _Data, tables: dict[str, pd.DataFrame]) -> list[dict[
                     "statement": f"simulator prediction beside the measured mean; predicted savings from {basis}",
                     "condition_id": cid, "code": c["code"],
                     "foot_radius_m": foot, "extension_stiffness_n_per_m": data.stiffness(gain),
-                    "controller": c["controller"], "ad_coefficient_kg_per_s": _none_if_nan(c["ad_coefficient_kg_per_s"]),
+                    "controller": c["controller"],
+                    "ad_coefficient_kg_per_s": _none_if_nan(c["ad_coefficient_kg_per_s"]),
                     "n": n, "measured_mean_j": mean, "measured_sd_j": sd,
                     "measured_se_j": sd / math.sqrt(n) if n > 1 else NAN, "predicted_j": raw, "calibrated_j": cal,
                     "calibration_offset_j": off, "diff_predicted_j": raw - mean, "diff_calibrated_j": cal - mean,

@@ -232,7 +232,8 @@ def test_counts_and_exclusions(study):
     counts = read_result(wh, "accepted_jump_counts").set_index("condition_id")
     truth = jp.groupby("condition_id")["decision"].value_counts().unstack(fill_value=0)
     for cid, r in counts.iterrows():
-        assert (r["accepted"], r["rejected"], r["pending"]) == tuple(truth.loc[cid, ["accepted", "rejected", "pending"]])
+        expected = tuple(truth.loc[cid, ["accepted", "rejected", "pending"]])
+        assert (r["accepted"], r["rejected"], r["pending"]) == expected
         assert r["detected"] == truth.loc[cid].sum()
     starts = read_result(wh, "several_starts")
     assert set(starts["scope"]) == {"condition", "overall", "overall_within_condition"}
@@ -264,7 +265,8 @@ def test_savings_ordering_verdict(tmp_path, protocol, savings, verdict):
     analyze(wh, protocol)
     row = wh.query_df("SELECT * FROM predictions_vs_results WHERE prediction = 'savings_ordering'").iloc[0]
     assert row["verdict"] == verdict and row["holds"] == (verdict == "holds")
-    small_stiff = f"{min(protocol.factors.foot_radius_m):g} m / {max(c.extension_stiffness_n_per_m for c in protocol.conditions()):g} N/m: {100 * savings[(0, 1)]:.1f} %"
+    stiff = max(c.extension_stiffness_n_per_m for c in protocol.conditions())
+    small_stiff = f"{min(protocol.factors.foot_radius_m):g} m / {stiff:g} N/m: {100 * savings[(0, 1)]:.1f} %"
     assert small_stiff in row["evidence"]
     wh.close()
 

@@ -12,6 +12,7 @@ import json
 
 import pandas as pd
 
+from hopstudy.errors import HopstudyError
 from hopstudy.store.db import Warehouse
 
 RESULT_TABLES = (
@@ -145,6 +146,12 @@ def write_analysis(wh: Warehouse, run: dict, tables: dict[str, pd.DataFrame]) ->
     unknown = set(tables) - set(RESULT_TABLES)
     if unknown:
         raise ValueError(f"not analysis result tables: {sorted(unknown)}")
+    for name, frame in tables.items():
+        stored = set(relation_columns(wh, name))
+        missing = [c for c in frame.columns if c not in stored]
+        if missing:
+            raise HopstudyError(f"{wh.path}: table {name} has no column(s) {missing}; this warehouse's analysis"
+                                " tables come from an older hopstudy (rebuild the warehouse)")
     with wh.transaction() as con:
         con.execute(
             "INSERT INTO analysis_runs (analysis_run_id, created_at, input_hash, protocol_id, data_protocol_id,"
@@ -165,10 +172,8 @@ def write_analysis(wh: Warehouse, run: dict, tables: dict[str, pd.DataFrame]) ->
             if frame is None or frame.empty:
                 continue
             con.register("analysis_rows", frame)
-            try:
-                con.execute(f"INSERT INTO {name} BY NAME SELECT * FROM analysis_rows")
-            finally:
-                con.unregister("analysis_rows")
+            con.execute(f"INSERT INTO {name} BY NAME SELECT * FROM analysis_rows")
+            con.unregister("analysis_rows")
 
 
 def last_analysis_run(wh: Warehouse) -> dict | None:
