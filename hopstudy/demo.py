@@ -128,9 +128,12 @@ def lab_deviations(slots: pd.DataFrame, seed: int) -> Deviations:
     one extra CE control added (noted on the sheet as unplanned)."""
     rng = np.random.default_rng(seed + 17)
     run = slots.sort_values(["day", "slot"]).reset_index(drop=True)
-    days = sorted(run["day"].unique())
     ad = run[run["controller"] == "AD"]
-    skip_day, swap_day, extra_day = (days[len(days) // 3], days[len(days) // 2], days[(2 * len(days)) // 3])
+    days = sorted(d for d, g in ad.groupby("day") if g["condition_id"].nunique() >= 2)
+    ce_days = sorted(run.loc[run["controller"] == "CE", "day"].unique())
+    if len(days) < 2 or not ce_days:
+        raise HopstudyError("demo: the plan is too small to show deviations")
+    skip_day, swap_day, extra_day = days[len(days) // 3], days[(2 * len(days)) // 3], ce_days[len(ce_days) // 2]
     skip = ad[ad["day"] == skip_day].sample(1, random_state=rng.integers(1 << 31)).index[0]
     missing = str(run.loc[skip, "experiment_id"])
     pair = ad[ad["day"] == swap_day].sort_values("slot")

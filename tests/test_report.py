@@ -127,3 +127,25 @@ def test_build_report_format_errors_are_user_errors(tmp_path: Path, bad: str):
 
     with Warehouse.open(tmp_path / "wh.duckdb") as wh, pytest.raises(HopstudyError, match="--format"):
         build_report(wh, formats=bad, out_dir=tmp_path)
+
+
+def test_report_says_when_the_analysis_is_stale(tmp_path: Path):
+    import shutil
+
+    from hopstudy.report import build_report
+    from hopstudy.review.decisions import reject
+    from hopstudy.store import Warehouse
+
+    run = small_demo()
+    assert run.returncode == 0, run.stderr[-2000:]
+    copy = tmp_path / "wh.duckdb"
+    shutil.copy(run.warehouse, copy)
+    with Warehouse.open(copy) as wh:
+        fresh = build_report(wh, formats="html", out_dir=tmp_path / "before")
+        jump_id = wh.con.execute("SELECT min(jump_id) FROM jumps WHERE decision = 'accepted'").fetchone()[0]
+        reject(wh, jump_id, "a reviewer", "foot slipped on the rod")
+        stale = build_report(wh, formats="html", out_dir=tmp_path / "after")
+    assert not any("stale" in c for c in fresh.caveats)
+    assert any(c.startswith("The analysis is stale") for c in stale.caveats)
+    html = stale.html.read_text(encoding="utf-8")
+    assert "The analysis is stale" in html and "Table 1. Does the AD coefficient matter?" in html

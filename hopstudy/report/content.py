@@ -181,7 +181,7 @@ def _quality_section(wh, known: set[str], tables: dict[str, pd.DataFrame | None]
         "damaged_files", "Damaged lines per file", damaged,
         [("path", "file", T), ("kind", "kind", T), ("lines_total", "lines", I), ("lines_damaged", "damaged", I)],
         caption="Files with damaged lines, most damaged first (paths relative to the raw folder they share).",
-        missing="No damaged lines in any current file.", limit=25)
+        missing="No damaged lines in any current file.", limit=10)
     reasons = build_table(
         "damage_reasons", "Why lines were counted as damaged", report_sql.damage_reasons(wh, known),
         [("kind", "kind", T), ("reason", "reason", T), ("lines", "lines", I), ("files", "files", I)],
@@ -237,21 +237,22 @@ def _energy_tables(tables: dict[str, pd.DataFrame | None], alpha: float) -> dict
         caption="Energy per jump across the AD coefficients, CE excluded (paper: p = 0.29 to 0.47, none significant).",
         alpha=alpha, missing=NOT_ANALYSED)
     t2 = build_table(
-        "table2", "Table 2. Pooled AD versus CE", sort_design(tables.get("table2_pooled")),
+        "table2", "Table 2. Pooled AD versus CE", _with_effects(sort_design(tables.get("table2_pooled"))),
         [("foot_radius_m", "foot radius", FOOT), ("extension_stiffness_n_per_m", "extension stiffness", K),
          ("n_ad", "n AD", I), ("n_ce", "n CE", I), ("mean_ad", "mean AD (J)", F2), ("mean_ce", "mean CE (J)", F2),
          ("f_test_p", "F-test p", P), ("test", "test", T), ("t_statistic", "t", F2), ("df", "df", F1),
-         ("p_value", "p", P), ("welch_p_value", "Welch p", P)],
+         ("p_value", "p", P), ("welch_p_value", "Welch p", P), ("diff_ci", "AD - CE (J) [95% CI]", T),
+         ("g_ci", "Hedges g [95% CI]", T)],
         caption="All AD experiments pooled against the CE experiments of the same foot and stiffness: the paper's "
                 "F-test-then-t procedure, with Welch's result beside it (paper: p = 0.002 to 0.071).",
         alpha=alpha, missing=NOT_ANALYSED)
     t3 = build_table(
-        "table3", "Table 3. Each AD coefficient versus its CE", sort_design(tables.get("table3_pairwise")),
+        "table3", "Table 3. Each AD coefficient versus its CE", _with_effects(sort_design(tables.get("table3_pairwise"))),
         [("foot_radius_m", "foot", FOOT), ("extension_stiffness_n_per_m", "stiffness", K),
          ("ad_coefficient_kg_per_s", "AD coefficient", AD), ("n_ad", "n AD", I), ("n_ce", "n CE", I),
          ("mean_ad", "mean AD (J)", F2), ("mean_ce", "mean CE (J)", F2), ("f_test_p", "F-test p", P),
-         ("test", "test", T), ("t_statistic", "t", F2), ("df", "df", F1), ("p_value", "p", P),
-         ("p_holm", "p Holm", P), ("p_bh", "p BH", P)],
+         ("test", "test", T), ("p_value", "p", P), ("p_holm", "p Holm", P), ("p_bh", "p BH", P),
+         ("g_ci", "Hedges g [95% CI]", T)],
         caption="Twenty tests: unadjusted p as in the paper, then Holm (family-wise) and Benjamini-Hochberg "
                 "(false discovery rate) adjusted over the table.", alpha=alpha, missing=NOT_ANALYSED)
     return {"table1": t1, "table2": t2, "table3": t3}
@@ -312,11 +313,12 @@ def _foot_tables(tables: dict[str, pd.DataFrame | None], alpha: float) -> dict[s
         t5df["ad_label"] = [("CE" if c == "CE" else AD(a)) for c, a in
                             zip(t5df.get("controller", pd.Series(["AD"] * len(t5df))), t5df["ad_coefficient_kg_per_s"])]
     t5 = build_table(
-        "table5", "Table 5. Large foot versus small foot", t5df,
+        "table5", "Table 5. Large foot versus small foot", _with_effects(t5df),
         [("extension_stiffness_n_per_m", "extension stiffness", K), ("ad_label", "AD coefficient", T),
          ("n_large", "n large", I), ("n_small", "n small", I), ("mean_large", "mean large (J)", F2),
          ("mean_small", "mean small (J)", F2), ("f_test_p", "F-test p", P), ("test", "test", T),
-         ("p_value", "p", P), ("p_holm", "p Holm", P), ("p_bh", "p BH", P)],
+         ("p_value", "p", P), ("p_holm", "p Holm", P), ("p_bh", "p BH", P),
+         ("diff_ci", "large - small (J) [95% CI]", T)],
         caption="Per stiffness and AD coefficient, per stiffness with AD pooled, and for CE (paper: CE p > 0.5, "
                 "so the cost under CE does not depend on foot size, as the simulator predicts).",
         alpha=alpha, missing=NOT_ANALYSED)
@@ -334,14 +336,21 @@ def _foot_tables(tables: dict[str, pd.DataFrame | None], alpha: float) -> dict[s
 
 def _heights_table(tables: dict[str, pd.DataFrame | None], alpha: float) -> Table:
     return build_table(
-        "heights", "Apex height, AD versus CE", sort_design(tables.get("heights_vs_ce")),
+        "heights", "Apex height, AD versus CE", _heights_ci(sort_design(tables.get("heights_vs_ce"))),
         [("foot_radius_m", "foot", FOOT), ("extension_stiffness_n_per_m", "stiffness", K),
          ("ad_coefficient_kg_per_s", "AD coefficient", AD), ("n_ad", "jumps AD", I), ("n_ce", "jumps CE", I),
          ("mean_apex_ad_m", "apex AD (mm)", MM), ("mean_apex_ce_m", "apex CE (mm)", MM),
-         ("diff_mm", "AD - CE (mm)", F1), ("test", "test", T), ("p_value", "p", P), ("p_holm", "p Holm", P),
+         ("diff_ci", "AD - CE (mm) [95% CI]", T), ("test", "test", T), ("p_value", "p", P), ("p_holm", "p Holm", P),
          ("p_bh", "p BH", P)],
         caption="Accepted jumps only. The claim under test is 'no loss of height' (paper: AD up to 3 mm higher).",
         alpha=alpha, missing=NOT_ANALYSED)
+
+
+def _heights_ci(df: pd.DataFrame | None) -> pd.DataFrame | None:
+    if df is None or df.empty or "diff_ci_low_mm" not in df.columns:
+        return df
+    return df.assign(diff_ci=[DASH if not finite(d) else f"{d:+.1f} {fmt_ci(lo, hi)}"
+                              for d, lo, hi in zip(df["diff_mm"], df["diff_ci_low_mm"], df["diff_ci_high_mm"])])
 
 
 def _model_tables(tables: dict[str, pd.DataFrame | None], alpha: float) -> dict[str, Table]:
@@ -363,6 +372,20 @@ def _model_tables(tables: dict[str, pd.DataFrame | None], alpha: float) -> dict[
                              caption="Battery, oil and bed vary by day; a day-to-day variance near zero is the known "
                                      "boundary case of MixedLM and is said so in the notes."),
     }
+
+
+def _with_effects(df: pd.DataFrame | None, diff: str = "mean_diff", digits: int = 2) -> pd.DataFrame | None:
+    """Add printable 'difference [95% CI]' and 'Hedges g [95% CI]' columns where the table has them."""
+    if df is None or df.empty:
+        return df
+    out = df.copy()
+    if f"{diff}_ci_low" in out.columns:
+        out["diff_ci"] = [DASH if not finite(d) else f"{d:.{digits}f} {fmt_ci(lo, hi, digits)}"
+                          for d, lo, hi in zip(out[diff], out[f"{diff}_ci_low"], out[f"{diff}_ci_high"])]
+    if "hedges_g_ci_low" in out.columns:
+        out["g_ci"] = [DASH if not finite(g) else f"{g:.2f} {fmt_ci(lo, hi, 2)}"
+                       for g, lo, hi in zip(out["hedges_g"], out["hedges_g_ci_low"], out["hedges_g_ci_high"])]
+    return out
 
 
 def _with_ci(df: pd.DataFrame | None, low: str = "ci_low_pct", high: str = "ci_high_pct",

@@ -82,7 +82,7 @@ def fmt_text(v: Any) -> str:
 def fmt_ci(low: Any, high: Any, digits: int = 1) -> str:
     if _is_missing(low) or _is_missing(high):
         return DASH
-    return f"[{float(low):.{digits}f}, {float(high):.{digits}f}]"
+    return f"[{float(low):.{digits}f},\u00a0{float(high):.{digits}f}]"
 
 
 P = fmt_p
@@ -109,6 +109,7 @@ class Table:
     missing: str = ""
     truncated: int = 0
     footnotes: list[tuple[int, str]] = field(default_factory=list)
+    nowrap: list[bool] = field(default_factory=list)
 
 
 def build_table(key: str, title: str, df: pd.DataFrame | None, spec: Sequence[tuple[str, str, Callable]],
@@ -136,8 +137,10 @@ def build_table(key: str, title: str, df: pd.DataFrame | None, spec: Sequence[tu
     sig = []
     if alpha is not None and p_column in df.columns:
         sig = [(not _is_missing(p)) and float(p) < alpha for p in shown[p_column]]
+    numeric = {P, F1, F2, F3, F4, I, FOOT, K, AD, MM}
     return Table(key, title, caption, [h for _, h, _ in cols], rows, sig, note=note,
-                 truncated=max(0, len(df) - len(shown)), footnotes=[(n, t) for t, n in footnotes.items()])
+                 truncated=max(0, len(df) - len(shown)), footnotes=[(n, t) for t, n in footnotes.items()],
+                 nowrap=[f in numeric for _, _, f in cols])
 
 
 def sort_design(df: pd.DataFrame | None) -> pd.DataFrame | None:
