@@ -227,3 +227,12 @@ def test_power_analysis_ratio_and_degenerate_rows():
     assert "zero" in flat.iloc[0]["note"] and pd.isna(flat.iloc[0]["n_ce"])
     few = achieved_power(1, 5, 1.0, 1.0, 20.0, 0.1)
     assert "at least 2" in few.note and math.isnan(few.power)
+
+
+def test_power_at_a_huge_noncentrality_is_one_not_nan():
+    from hopstudy.stats.models import achieved_power, power_analysis
+
+    res = achieved_power(10, 50, 0.01, 0.01, 40.0, 0.15)
+    assert res.noncentrality > 1000 and res.power == 1.0 and res.note == ""
+    table = power_analysis(0.01, 0.01, 40.0)
+    assert (table["n_ce"] == 2).all() and (table["achieved_power"] == 1.0).all()

@@ -283,8 +283,21 @@ def achieved_power(n_ce: int, n_ad: int, ce_sd: float, ad_sd: float, mean_ce: fl
     df = (vc + va) ** 2 / (vc**2 / (n_ce - 1) + va**2 / (n_ad - 1))
     ncp = diff / math.sqrt(vc + va)
     crit = float(sps.t.ppf(1.0 - alpha / 2.0, df))
-    power = float(sps.nct.sf(crit, df, ncp) + sps.nct.cdf(-crit, df, ncp))
+    power = _two_sided_t_power(crit, df, ncp)
     return res(power, df, ncp, "")
+
+
+def _two_sided_t_power(crit: float, df: float, ncp: float) -> float:
+    """P(|T| > crit) for a noncentral t; scipy's tails turn NaN for a large noncentrality, where the
+    normal limit of each tail is used instead."""
+    a = abs(ncp)
+    upper = float(sps.nct.sf(crit, df, a))
+    if not math.isfinite(upper):
+        upper = float(sps.norm.sf(crit - a))
+    lower = float(sps.nct.cdf(-crit, df, a))
+    if not math.isfinite(lower):
+        lower = float(sps.norm.cdf(-crit - a))
+    return min(1.0, upper + lower)
 
 
 def power_analysis(ce_sd: float, ad_sd: float, mean_ce: float,

@@ -59,10 +59,10 @@ FROM table2_pooled LIMIT 0;
 
 -- Table 4: Table 2's columns plus the savings and their Fieller (ci_*), delta and bootstrap CIs.
 CREATE TABLE table4_savings AS
-SELECT foot_radius_m, extension_stiffness_n_per_m, extension_gain, n_ad, n_ce, mean_ad, mean_ce, sd_ad, sd_ce,
-       se_ad, se_ce,
+SELECT foot_radius_m, extension_stiffness_n_per_m, mean_ce, mean_ad,
        CAST(NULL AS DOUBLE) AS savings_pct, CAST(NULL AS DOUBLE) AS ci_low_pct,
-       CAST(NULL AS DOUBLE) AS ci_high_pct, CAST(NULL AS TEXT) AS ci_method, CAST(NULL AS DOUBLE) AS confidence,
+       CAST(NULL AS DOUBLE) AS ci_high_pct, extension_gain, n_ce, n_ad, sd_ce, sd_ad, se_ce, se_ad,
+       CAST(NULL AS TEXT) AS ci_method, CAST(NULL AS DOUBLE) AS confidence,
        CAST(NULL AS DOUBLE) AS fieller_g, CAST(NULL AS DOUBLE) AS delta_se_pct,
        CAST(NULL AS DOUBLE) AS delta_low_pct, CAST(NULL AS DOUBLE) AS delta_high_pct,
        CAST(NULL AS DOUBLE) AS bootstrap_low_pct, CAST(NULL AS DOUBLE) AS bootstrap_high_pct,
