@@ -264,7 +264,7 @@ def _summary(result_tables: dict[str, pd.DataFrame]) -> tuple[pd.DataFrame, tupl
 def run_demo(workdir: str | Path = ".", warehouse: str | Path | None = None, seed: int = 2021,
              size: str = "full", progress: bool = True, formats: tuple[str, ...] = ("html", "pdf")) -> DemoResult:
     """Plan, synthesise, ingest, segment, review, predict, analyse and report a study; returns where
-    it all went and the key numbers. `size='small'` is a few-minute-free version for tests."""
+    it all went and the key numbers. `size='small'` runs 48 experiments with 8 pot logs (for tests)."""
     from hopstudy.analysis import analyze
     from hopstudy.ingest.stage import ingest_paths
     from hopstudy.jumps import segment_all

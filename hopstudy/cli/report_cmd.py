@@ -42,12 +42,16 @@ def demo(
     small: Annotated[bool, typer.Option("--small", help="A small study (fewer experiments and pot logs), for tests.")]
     = False,
     workdir: Annotated[Path, typer.Option("--dir", help="Where raw/, warehouse/ and reports/ go.")] = Path("."),
-    warehouse: WarehouseOpt = None,
+    warehouse: Annotated[
+        Path | None,
+        typer.Option("--warehouse", help="Warehouse file for the demo (default: warehouse/demo-SEED.duckdb).",
+                     show_default=False),
+    ] = None,
 ) -> None:
     """Run the whole pipeline on a synthetic study, from nothing to the report; prints the report's paths.
 
-    Re-running starts fresh: the demo rebuilds raw/demo/SEED/, its warehouse (warehouse/demo-SEED.duckdb
-    unless --warehouse) and its report; it never overwrites a warehouse it did not make.
+    Re-running starts fresh: the demo rebuilds raw/demo/SEED/, its own warehouse and its report
+    (reports/demo-SEED-report.html and .pdf); it never overwrites a warehouse it did not make.
 
     Example: hopstudy demo
     Example: hopstudy demo --small --seed 7
