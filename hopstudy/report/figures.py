@@ -19,6 +19,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from matplotlib.ticker import MaxNLocator
 
 FOOT_COLOURS = ("#1f4e8c", "#d0641c", "#2e7d32", "#7b1fa2")
 STIFFNESS_STYLES = ("-", "--", ":", "-.")
@@ -252,8 +253,9 @@ def ground_power_figure(ce: pd.DataFrame | None, ad: pd.DataFrame | None, radius
     fig, axes = _figure(3.4)
     ax = axes[0, 0]
     floor = float(np.percentile(power, 2))
-    levels = np.linspace(floor, 0.0, 15)
-    cs = ax.contourf(v_f, x_f, np.clip(power, floor, 0.0), levels=levels, cmap="viridis")
+    levels = MaxNLocator(nbins=14).tick_values(floor, 0.0)
+    levels = levels[levels <= 0.0]
+    cs = ax.contourf(v_f, x_f, np.clip(power, levels[0], 0.0), levels=levels, cmap="viridis")
     cbar = fig.colorbar(cs, ax=ax, pad=0.02)
     cbar.set_label("ground power dE/dt (W), Eq. 2")
     cbar.ax.tick_params(labelsize=7)
