@@ -34,6 +34,15 @@ SIZES = ("full", "small")
 MARKER = "demo.json"
 
 
+def _demo_effects():
+    """The synthetic lab's truth, like the paper's findings: CE costs about the same with either foot,
+    AD saves 10-15 % (more with the small foot), and one experiment's recharge is below the passive
+    draw (an excluded experiment the report must show)."""
+    from hopstudy.synth.study import StudyEffects
+
+    return StudyEffects(small_foot_j=0.3, nonpositive_experiments=1)
+
+
 @dataclass(frozen=True)
 class DemoSize:
     """How big a synthetic study to run: plan shape, pot logs, sweep."""
@@ -274,7 +283,7 @@ def run_demo(workdir: str | Path = ".", warehouse: str | Path | None = None, see
     from hopstudy.runsheet import write_run_sheet
     from hopstudy.sim.sweep import predict_protocol, run_sweep
     from hopstudy.store import Warehouse, report_sql, sim_sql
-    from hopstudy.synth.study import StudyEffects, write_study
+    from hopstudy.synth.study import write_study
 
     if size not in SIZES:
         raise HopstudyError(f"demo: size must be 'full' or 'small', not {size!r}")
@@ -296,7 +305,8 @@ def run_demo(workdir: str | Path = ".", warehouse: str | Path | None = None, see
             note(f"{len(plan.slots)} experiments, {len(protocol.conditions())} conditions")
         with steps.step("synth", f"Write the synthetic study to {raw_dir.relative_to(work)}") as note:
             deviations = lab_deviations(plan.slots, seed)
-            truth = write_study(raw_dir, deviations.slots, protocol, seed, StudyEffects(nonpositive_experiments=1),
+            effects = _demo_effects()
+            truth = write_study(raw_dir, deviations.slots, protocol, seed, effects,
                                 pot_duration_s=shape.pot_duration_s, pot_every=shape.pot_every)
             _note_unplanned(truth.sheet_path, deviations.unplanned)
             note(f"{len(truth.experiments)} runs, {len(truth.pot_truths)} pot logs of {shape.pot_duration_s:g} s;"
