@@ -32,15 +32,24 @@ PROTOCOL_NAME = "roberts-koditschek-2021.toml"
 DEMO_BY = "hopstudy demo"
 SIZES = ("full", "small")
 MARKER = "demo.json"
+DEFAULT_SEED = 2025
 
 
 def _demo_effects():
-    """The synthetic lab's truth, like the paper's findings: CE costs about the same with either foot,
-    AD saves 10-15 % (more with the small foot), and one experiment's recharge is below the passive
-    draw (an excluded experiment the report must show)."""
+    """The synthetic lab's truth, shaped like the paper's findings: CE costs about the same with either
+    foot; AD saves 10-15 % whatever its coefficient (more with the small foot, a little more with the
+    stiffer spring: foot matters more than stiffness); AD jumps 1-2 mm higher; and one experiment's
+    recharge is below the passive draw (an excluded experiment the report must show).
+
+    The apex heights are the glass-bead measurements' scale (0.37-0.40 m), not the simulator's: its
+    poppy-seed ground gives 0.39-0.49 m and, at the top AD coefficient with the small foot, a low
+    0.23 m jump the robot did not show on glass beads."""
     from hopstudy.synth.study import StudyEffects
 
-    return StudyEffects(small_foot_j=0.3, nonpositive_experiments=1)
+    return StudyEffects(small_foot_j=0.3, ad_gain_slope_per_100=0.0, ad_savings_large_foot=0.09,
+                        ad_savings_small_foot=0.15, ad_savings_stiff_extra=0.01, day_sd_j=0.8,
+                        experiment_sd_j=1.0, apex_ce_m=0.386, apex_small_foot_m=-0.004,
+                        apex_soft_gain_m=-0.007, apex_ad_m=0.0015, apex_sd_m=0.007, nonpositive_experiments=1)
 
 
 @dataclass(frozen=True)
@@ -270,7 +279,7 @@ def _summary(result_tables: dict[str, pd.DataFrame]) -> tuple[pd.DataFrame, tupl
     return t4[cols], tuple(lines)
 
 
-def run_demo(workdir: str | Path = ".", warehouse: str | Path | None = None, seed: int = 2021,
+def run_demo(workdir: str | Path = ".", warehouse: str | Path | None = None, seed: int = DEFAULT_SEED,
              size: str = "full", progress: bool = True, formats: tuple[str, ...] = ("html", "pdf")) -> DemoResult:
     """Plan, synthesise, ingest, segment, review, predict, analyse and report a study; returns where
     it all went and the key numbers. `size='small'` runs 48 experiments with 8 pot logs (for tests)."""

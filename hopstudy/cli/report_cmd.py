@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from hopstudy.cli.common import WarehouseOpt, app, out, stage
+from hopstudy.demo import DEFAULT_SEED
 
 
 @app.command()
@@ -38,7 +39,7 @@ def report(
 
 @app.command()
 def demo(
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the plan and of the synthetic study.")] = 2021,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the plan and of the synthetic study.")] = DEFAULT_SEED,
     small: Annotated[bool, typer.Option("--small", help="A small study (fewer experiments and pot logs), for tests.")]
     = False,
     workdir: Annotated[Path, typer.Option("--dir", help="Where raw/, warehouse/ and reports/ go.")] = Path("."),

@@ -38,6 +38,12 @@ class StudyEffects:
     ad_savings_large_foot: float = 0.105
     ad_savings_small_foot: float = 0.145
     ad_gain_slope_per_100: float = 0.01
+    ad_savings_stiff_extra: float = 0.0
+    apex_ce_m: float = 0.385
+    apex_small_foot_m: float = 0.0
+    apex_soft_gain_m: float = 0.0
+    apex_ad_m: float = 0.0
+    apex_sd_m: float = 0.008
     day_sd_j: float = 1.2
     experiment_sd_j: float = 1.8
     passive_a_mah: float = 20.0
@@ -76,8 +82,22 @@ def _joules(row, effects: StudyEffects) -> float:
     if row["controller"] == "AD":
         saving = effects.ad_savings_small_foot if small else effects.ad_savings_large_foot
         saving += effects.ad_gain_slope_per_100 * (float(row["ad_gain"]) - 150.0) / 100.0
+        if row["extension_gain"] >= 350:
+            saving += effects.ad_savings_stiff_extra
         j *= 1.0 - saving
     return j
+
+
+def _apex_mean_m(row, effects: StudyEffects) -> float:
+    """Mean centre-of-mass apex of a condition's jumps."""
+    m = effects.apex_ce_m
+    if row["foot_radius_m"] < 0.045:
+        m += effects.apex_small_foot_m
+    if row["extension_gain"] < 350:
+        m += effects.apex_soft_gain_m
+    if row["controller"] == "AD":
+        m += effects.apex_ad_m
+    return m
 
 
 def write_study(out_dir: str | Path, plan, protocol: Protocol, seed: int, effects: StudyEffects = StudyEffects(),
@@ -159,7 +179,8 @@ def write_study(out_dir: str | Path, plan, protocol: Protocol, seed: int, effect
                                           non_ascii_lines=1, non_numeric_lines=1, truncated_last_line=True)
             elif damage_every and k % damage_every == 2:
                 damage = potlog.PotDamage(reboot_at_s=pot_duration_s * 0.55, drops_outside=1)
-            pt = potlog.write_pot_log(out / name, exp, apex_com_m=potlog.parametric_apex_com_m(n_j, seed + i),
+            pt = potlog.write_pot_log(out / name, exp, apex_com_m=potlog.parametric_apex_com_m(
+                                          n_j, seed + i, _apex_mean_m(s, effects), effects.apex_sd_m),
                                       seed=seed * 104729 + i, duration_s=pot_duration_s, damage=damage)
             pot_truths[exp] = pt
             damaged[str((out / name).resolve())] = len(pt.damaged_lines)
