@@ -4,12 +4,13 @@ may come out), and every line left intact is read, with its line number."""
 from __future__ import annotations
 
 import hypothesis.strategies as st
+import pandas as pd
 from hypothesis import HealthCheck, given, settings
 
 from hopstudy.errors import HopstudyError
 from hopstudy.ingest.detect import detect_kind
 from hopstudy.ingest.icharger import checksum, read_icharger
-from hopstudy.ingest.logview_csv import read_logview_csv
+from hopstudy.ingest.logview_csv import decode_text, read_logview_csv
 from hopstudy.ingest.passive import read_passive
 from hopstudy.ingest.sheet import read_sheet
 from hopstudy.ingest.stringpot import read_pot_log
@@ -66,21 +67,48 @@ def _record(fields: list[int]) -> bytes:
     return body + str(checksum(body)).encode()
 
 
+def _covers_every_line(log, data: bytes, header_lines: int = 0) -> None:
+    """Each line is a record or a damaged line (never both), or blank or a header (the CSV reader
+    decodes its text first, so Unicode whitespace is blank there)."""
+    lines = data.split(b"\n") if not header_lines else decode_text(data).split("\n")
+    lines = lines[:-1] if not lines[-1] else lines
+    records = log.records["line_no"].tolist()
+    damaged = {d[0] for d in log.damaged}
+    assert len(set(records)) == len(records) == log.n_records + log.n_skipped_records
+    assert damaged.isdisjoint(records)
+    rest = {i for i, line in enumerate(lines, start=1) if not line.strip() or line[:1] == b"@"}
+    assert set(records) | damaged | rest | set(range(1, header_lines + 1)) == set(range(1, len(lines) + 1))
+    assert log.lines_total == len(lines)
+
+
 @FUZZ
 @given(n=st.integers(1, 40), slots=st.sampled_from([6, 8, 10]), plan=edits, crlf=st.booleans(),
-       header=st.booleans())
-def test_icharger_reader_never_crashes_and_counts_every_intact_record(n, slots, plan, crlf, header):
-    recs = [_record([1, 1, 1000 * i, 1, 0, 100, 12000, 15000 + i, i, 300, 0] + [3800] * 4 + [0] * (slots - 4))
+       header=st.booleans(), ir_every=st.integers(2, 50))
+def test_icharger_reader_never_crashes_and_keeps_every_intact_record(n, slots, plan, crlf, header, ir_every):
+    recs = [_record([1, 128, 1000 * i, 700, 120, 121, 118]) if i % ir_every == ir_every - 1 else
+            _record([1, 1, 1000 * i, 1, 0, 100, 12000, 15000 + i, i, 300, 0] + [3800] * 4 + [0] * (slots - 4))
             for i in range(n)]
     lines, intact = apply_edits(recs, plan)
     head = [b"@Model:406DUO; Fireware:V2.19; SN:1\x00", b""] if header else []
     eol = b"\r\n" if crlf else b"\n"
-    log = read_icharger(eol.join(head + lines) + eol)
+    data = eol.join(head + lines) + eol
+    log = read_icharger(data)
     damaged = {d[0] for d in log.damaged}
+    by_line = log.records.set_index("line_no")
     for k, ok in enumerate(intact):
         if ok:
-            assert len(head) + 1 + k not in damaged
+            line_no = len(head) + 1 + k
+            assert line_no not in damaged
+            i = recs.index(lines[k])
+            row = by_line.loc[line_no]
+            assert row["time_s"] == i and row["mode"] == (128 if b";128;" in lines[k] else 1)
+            if row["mode"] == 1:
+                assert row["capacity_mah"] == i and row["battery_v"] == (15000 + i) / 1000
+                assert row["cell_mv"] == [3800] * 4 + [0] * (slots - 4) and row["raw_fields"] is pd.NA
+            else:
+                assert pd.isna(row["capacity_mah"]) and row["raw_fields"] == [700, 120, 121, 118]
     assert log.n_records + log.n_skipped_records >= sum(intact)
+    _covers_every_line(log, data)
 
 
 @FUZZ
@@ -93,6 +121,14 @@ def test_logview_reader_never_crashes_and_keeps_every_intact_row(n, plan):
     damaged = {d[0] for d in log.damaged}
     assert not any(2 + k in damaged for k, ok in enumerate(intact) if ok)
     assert log.n_records >= sum(intact)
+    by_line = log.records.set_index("line_no")
+    for k, ok in enumerate(intact):
+        if ok:
+            i = rows.index(lines[k])
+            row = by_line.loc[2 + k]
+            assert (row["time_s"], row["current_a"], row["capacity_mah"]) == (10 * i, 1.0, i)
+            assert row["battery_v"] == float(f"15.{i:03d}") and pd.isna(row["mode"])
+    _covers_every_line(log, data, header_lines=1)
 
 
 @FUZZ

@@ -1,17 +1,54 @@
 """iCharger / LogView "OpenFormat" charger log reader (raw-formats section 2).
 
 Records `$ch;mode;time_ms;chem;flag;current_10mA;vin_mV;vbat_mV;capacity_mAh;int_t;ext_t;cells...;xor`,
-checksum verified; mode-128/130 records skipped; the mAh put back is the capacity at the end of
-the last charge phase minus where that phase began (0 when it opens the run).
+checksum verified; mode-128/130 records are kept as records but never read for capacity; the mAh
+put back is the capacity at the end of the last charge phase minus where that phase began (0 when it
+opens the run). Every good record is returned in `ChargeLog.records` (one row per record, line order).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+
 CHARGE, DISCHARGE, MONITOR, WAIT, FINISHED, ERROR = 1, 2, 3, 4, 6, 7
 SKIPPED_MODES = (128, 130)
 BASE_FIELDS = 12
+INT32_LIMIT = 2**31
+RECORD_COLUMNS = ("line_no", "run", "channel", "mode", "time_s", "current_a", "input_v", "battery_v",
+                  "capacity_mah", "int_temp_c", "ext_temp_c", "cell_mv", "raw_fields")
+_INT_COLUMNS = ("channel", "mode")
+_LIST_COLUMNS = ("cell_mv", "raw_fields")
+INT_LIST = pa.list_(pa.int32())
+
+
+def int_lists(lengths: np.ndarray, values: np.ndarray, valid: np.ndarray) -> pa.ListArray:
+    """Integer lists from their lengths and concatenated values (rows not valid are null)."""
+    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32)
+    return pa.ListArray.from_arrays(pa.array(offsets), pa.array(np.asarray(values, dtype=np.int32)),
+                                    type=INT_LIST, mask=pa.array(~np.asarray(valid, dtype=bool)))
+
+
+def records_frame(line_no: np.ndarray, run: np.ndarray, **columns) -> pd.DataFrame:
+    """Records in RECORD_COLUMNS order; a column not given is all missing (NaN or <NA>).
+    List columns are Arrow-backed (`int_lists`), so they reach the warehouse without a per-row copy."""
+    n = len(line_no)
+    data = {"line_no": np.asarray(line_no, dtype=np.int64), "run": np.asarray(run, dtype=np.int32)}
+    for name in RECORD_COLUMNS[2:]:
+        value = columns.pop(name, None)
+        if name in _INT_COLUMNS:
+            data[name] = pd.array([pd.NA] * n if value is None else value, dtype="Int32")
+        elif name in _LIST_COLUMNS:
+            arr = pa.nulls(n, INT_LIST) if value is None else pa.array(value, INT_LIST)
+            data[name] = pd.arrays.ArrowExtensionArray(arr)
+        else:
+            data[name] = np.full(n, np.nan) if value is None else np.asarray(value, dtype=np.float64)
+    if columns:
+        raise TypeError(f"unknown record columns {sorted(columns)}")
+    return pd.DataFrame(data)
 
 
 @dataclass(frozen=True)
@@ -48,6 +85,7 @@ class ChargeLog:
     n_skipped_records: int
     runs: tuple[ChargeRun, ...]
     damaged: tuple[tuple[int, str, str], ...] = field(default=())
+    records: pd.DataFrame | None = field(default=None, compare=False, repr=False)
 
     @property
     def lines_damaged(self) -> int:
@@ -161,6 +199,10 @@ def read_icharger(data: bytes, path: object = "<charger log>") -> ChargeLog:
     prev_time = -1
     n_records = 0
     skipped = 0
+    good: list[list[int]] = []
+    good_at: list[tuple[int, int]] = []
+    other: list[list[int]] = []
+    other_at: list[tuple[int, int]] = []
     for idx, raw in enumerate(lines):
         line_no = idx + 1
         text = raw.rstrip(b"\r")
@@ -190,6 +232,11 @@ def read_icharger(data: bytes, path: object = "<charger log>") -> ChargeLog:
                     values = [int(v) for v in text[1:cut].split(b";")]
                 except ValueError:
                     reason = "a field that is not a number"
+                else:
+                    if len(values) < 3:
+                        reason = f"{len(values) + 1} fields; a record needs channel, mode and time"
+                    elif min(values) <= -INT32_LIMIT or max(values) >= INT32_LIMIT:
+                        reason = "a field out of range"
         if reason is not None:
             damaged.append((line_no, reason, _excerpt(text)))
             continue
@@ -201,6 +248,8 @@ def read_icharger(data: bytes, path: object = "<charger log>") -> ChargeLog:
             continue
         if mode in SKIPPED_MODES:
             skipped += 1
+            other.append(values)
+            other_at.append((line_no, run.index if run is not None else len(runs) + 1))
             continue
         n_fields = len(values) + 1
         if n_fields <= BASE_FIELDS:
@@ -220,10 +269,42 @@ def read_icharger(data: bytes, path: object = "<charger log>") -> ChargeLog:
         prev_time = time_ms
         run.add(line_no, mode, float(values[8]), values[7] / 1000.0)
         n_records += 1
+        good.append(values)
+        good_at.append((line_no, run.index))
     if run is not None:
         runs.append(run.build())
     return ChargeLog("icharger", model, channel, cell_slots, len(lines), n_records, skipped, tuple(runs),
-                     tuple(damaged))
+                     tuple(damaged), _records(good, good_at, other, other_at))
+
+
+def _records(good: list[list[int]], good_at: list[tuple[int, int]], other: list[list[int]],
+             other_at: list[tuple[int, int]]) -> pd.DataFrame:
+    """Measurement records scaled to units; mode-128/130 records keep only channel, mode, time and
+    their remaining fields as written (`raw_fields`), never a capacity."""
+    n, m = len(good), len(other)
+    width = len(good[0]) if n else BASE_FIELDS
+    g = np.array(good, dtype=np.int64).reshape(n, width)
+    at = np.array(good_at + other_at, dtype=np.int64).reshape(n + m, 2)
+    head = np.array([v[:3] for v in other], dtype=np.int64).reshape(m, 3)
+    order = np.argsort(at[:, 0], kind="stable")
+    pad = np.full(m, np.nan)
+    is_good = order < n
+    rest_len = np.concatenate([np.zeros(n, np.int64), [len(v) - 3 for v in other]])[order]
+    rest = [x for v in other for x in v[3:]]
+
+    def scaled(col: int, unit: float) -> np.ndarray:
+        return np.concatenate([g[:, col] / unit, pad])[order]
+
+    return records_frame(
+        at[order, 0], at[order, 1],
+        channel=np.concatenate([g[:, 0], head[:, 0]])[order],
+        mode=np.concatenate([g[:, 1], head[:, 1]])[order],
+        time_s=np.concatenate([g[:, 2], head[:, 2]])[order] / 1000.0,
+        current_a=scaled(5, 100.0), input_v=scaled(6, 1000.0), battery_v=scaled(7, 1000.0),
+        capacity_mah=scaled(8, 1.0), int_temp_c=scaled(9, 10.0), ext_temp_c=scaled(10, 10.0),
+        cell_mv=int_lists(np.where(is_good, width - BASE_FIELDS + 1, 0), g[:, BASE_FIELDS - 1:].ravel(), is_good),
+        raw_fields=int_lists(rest_len, rest, ~is_good),
+    )
 
 
 def _excerpt(raw: bytes) -> str:

@@ -2,7 +2,8 @@
 
 `;` separated, a header with units in brackets (German or English), decimal comma, space padding.
 The capacity column is the one whose unit is `[mAh]`; the file is one charge phase from 0, so its
-charged mAh is that column's last value.
+charged mAh is that column's last value. Every good row is returned in `ChargeLog.records` with its
+time, voltage, current and capacity from the `[s]`, `[V]`, `[A]` and `[mAh]` columns.
 """
 
 from __future__ import annotations
@@ -10,8 +11,10 @@ from __future__ import annotations
 import math
 import re
 
+import numpy as np
+
 from hopstudy.errors import HopstudyError
-from hopstudy.ingest.icharger import ChargeLog, ChargeRun
+from hopstudy.ingest.icharger import ChargeLog, ChargeRun, records_frame
 
 _UNIT = re.compile(r"\[([^\]]*)\]")
 _VOLTAGE_NAMES = ("spannung", "voltage", "u ")
@@ -55,11 +58,15 @@ def read_logview_csv(data: bytes, path: object = "<logview csv>") -> ChargeLog:
     volt = next((i for i, (h, u) in enumerate(zip(header, units))
                  if u == "V" and h.lower().startswith(_VOLTAGE_NAMES)),
                 next((i for i, u in enumerate(units) if u == "V"), None))
+    time_col = next((i for i, u in enumerate(units) if u == "s"), None)
+    amp_col = next((i for i, u in enumerate(units) if u == "A"), None)
     damaged: list[tuple[int, str, str]] = []
     first_line = last_line = None
     last_cap = None
     last_v = None
     n = 0
+    rows: list[tuple[int, float, float, float, float]] = []
+    nan = math.nan
     for idx, raw in enumerate(lines[1:], start=2):
         text = raw.rstrip("\r")
         if not text.strip():
@@ -71,6 +78,8 @@ def read_logview_csv(data: bytes, path: object = "<logview csv>") -> ChargeLog:
         try:
             value = _number(parts[cap])
             voltage = _number(parts[volt]) if volt is not None else None
+            time_s = _number(parts[time_col]) if time_col is not None else nan
+            current = _number(parts[amp_col]) if amp_col is not None else nan
         except ValueError:
             damaged.append((idx, "a field that is not a number", text[:80]))
             continue
@@ -78,7 +87,11 @@ def read_logview_csv(data: bytes, path: object = "<logview csv>") -> ChargeLog:
         last_line = idx
         last_cap, last_v = value, voltage
         n += 1
+        rows.append((idx, time_s, nan if voltage is None else voltage, current, value))
     runs = ()
     if n:
         runs = (ChargeRun(1, first_line, last_line, n, 1, 0.0, last_cap, last_v, last_cap),)
-    return ChargeLog("logview", None, None, None, len(lines), n, 0, runs, tuple(damaged))
+    cols = np.array(rows, dtype=np.float64).reshape(n, 5)
+    records = records_frame(cols[:, 0].astype(np.int64), np.ones(n, np.int32), time_s=cols[:, 1],
+                            battery_v=cols[:, 2], current_a=cols[:, 3], capacity_mah=cols[:, 4])
+    return ChargeLog("logview", None, None, None, len(lines), n, 0, runs, tuple(damaged), records)

@@ -185,6 +185,7 @@ def _store_charger(ctx: _Context, raw: _Raw, log: ChargeLog) -> FileResult:
         ingest_sql.insert_damaged(ctx.wh, raw.sha256, [d[0] for d in log.damaged], [d[1] for d in log.damaged],
                                   [d[2] for d in log.damaged])
         ingest_sql.insert_charge(ctx.wh, raw.sha256, raw.path, log.summary())
+        ingest_sql.insert_charger_records(ctx.wh, raw.sha256, log.records)
     return FileResult(raw.path, "charger", raw.sha256, outcome, version, log.lines_total, log.lines_damaged)
 
 

@@ -1,4 +1,5 @@
-"""Storage for ingest: raw file versions, damaged lines, pot samples, charges, passive fits, experiments.
+"""Storage for ingest: raw file versions, damaged lines, pot samples, charges and charger records,
+passive fits, experiments.
 
 Bulk data goes in through Arrow tables registered with DuckDB (one INSERT ... SELECT per table),
 never row by row. Callers wrap each file in `wh.transaction()` so a file lands whole or not at all.
@@ -17,7 +18,7 @@ from hopstudy.store.db import Warehouse
 if TYPE_CHECKING:
     from hopstudy.ingest.stringpot import PotLog
 
-_DERIVED = ("pot_logs", "charges", "passive_fits", "passive_calibrations", "experiments_raw")
+_DERIVED = ("pot_logs", "charges", "charger_records", "passive_fits", "passive_calibrations", "experiments_raw")
 
 
 def set_memory_limit(wh: Warehouse, limit: str = "512MB") -> None:
@@ -147,7 +148,7 @@ def current_pot_log(wh: Warehouse, path: str) -> dict | None:
 
 
 def insert_charge(wh: Warehouse, sha256: str, path: str, charge: dict) -> None:
-    """One charger log's summary (the per-second records are not kept: the raw file is the evidence)."""
+    """One charger log's summary (its records go to `charger_records`, see `insert_charger_records`)."""
     if wh.con.execute("SELECT 1 FROM charges WHERE source_sha256 = ? AND path = ? AND status = 'current'",
                       [sha256, path]).fetchone():
         return
@@ -157,6 +158,35 @@ def insert_charge(wh: Warehouse, sha256: str, path: str, charge: dict) -> None:
         f"INSERT INTO charges (source_sha256, path, {', '.join(cols)}) VALUES ({', '.join('?' * (len(cols) + 2))})",
         [sha256, path] + [charge[c] for c in cols],
     )
+
+
+_CHARGER_RECORD_SCHEMA = pa.schema([
+    ("line_no", pa.int32()), ("run", pa.int32()), ("channel", pa.int32()), ("mode", pa.int32()),
+    ("time_s", pa.float64()), ("current_a", pa.float64()), ("input_v", pa.float64()), ("battery_v", pa.float64()),
+    ("capacity_mah", pa.float64()), ("int_temp_c", pa.float64()), ("ext_temp_c", pa.float64()),
+    ("cell_mv", pa.list_(pa.int32())), ("raw_fields", pa.list_(pa.int32())),
+])
+
+
+def insert_charger_records(wh: Warehouse, sha256: str, records: pd.DataFrame) -> None:
+    """Every good record of one charger log (Arrow, one INSERT); bytes already stored are made current again."""
+    if wh.con.execute("SELECT 1 FROM charger_records WHERE source_sha256 = ? LIMIT 1", [sha256]).fetchone():
+        wh.con.execute("UPDATE charger_records SET status = 'current' WHERE source_sha256 = ? AND status <> 'current'",
+                       [sha256])
+        return
+    if records is None or records.empty:
+        return
+    table = pa.Table.from_pandas(records[_CHARGER_RECORD_SCHEMA.names], schema=_CHARGER_RECORD_SCHEMA,
+                                 preserve_index=False)
+    wh.con.register("_charger_records", table)
+    try:
+        wh.con.execute(
+            f"INSERT INTO charger_records ({', '.join(['source_sha256'] + _CHARGER_RECORD_SCHEMA.names)})"
+            f" SELECT ?, {', '.join(_CHARGER_RECORD_SCHEMA.names)} FROM _charger_records",
+            [sha256],
+        )
+    finally:
+        wh.con.unregister("_charger_records")
 
 
 def insert_passive(wh: Warehouse, sha256: str, path: str, fit: dict, points: pd.DataFrame) -> int:
