@@ -269,11 +269,13 @@ def _summary(result_tables: dict[str, pd.DataFrame]) -> tuple[pd.DataFrame, tupl
         lines.append(f"foot {r.foot_radius_m * 1000:.0f} mm, {r.extension_stiffness_n_per_m:.0f} N/m: "
                      f"CE {r.mean_ce:.1f} J, AD {r.mean_ad:.1f} J per jump, savings {r.savings_pct:.1f} %{ci}")
     t1 = result_tables.get("table1_anova")
-    if t1 is not None and not t1.empty:
+    if t1 is not None and not t1.empty and t1["p_value"].notna().any():
         lines.append(f"AD coefficient ANOVA (Table 1): p = {t1['p_value'].min():.2f} to {t1['p_value'].max():.2f}")
     h = result_tables.get("heights_vs_ce")
     if h is not None and not h.empty:
-        lines.append(f"apex height AD - CE: {h['diff_mm'].min():+.1f} to {h['diff_mm'].max():+.1f} mm")
+        d = h["diff_mm"].dropna()
+        lines.append(f"apex height AD - CE: {d.min():+.1f} to {d.max():+.1f} mm" if len(d)
+                     else "apex height AD - CE: no comparison possible (too few accepted jumps per condition)")
     cols = [c for c in ("foot_radius_m", "extension_stiffness_n_per_m", "mean_ce", "mean_ad", "savings_pct",
                         "ci_low_pct", "ci_high_pct") if c in t4.columns]
     return t4[cols], tuple(lines)

@@ -208,7 +208,7 @@ def make_plan(
     per_condition: int | None = None,
 ) -> Plan:
     """Build a schedule obeying every rule of the protocol, or raise PlanInfeasible."""
-    _check_args(days, per_day, order)
+    _check_args(days, per_day, order, seed)
     conditions = protocol.conditions()
     min_per = max(protocol.schedule.min_experiments_per_condition, per_condition or 0)
     total_need = len(conditions) * min_per
@@ -233,7 +233,7 @@ def replan(
     `done` counts, per condition_id, the experiments that actually ran (a skipped slot does not
     count; a repeated or unplanned run does). The new days cover what is still short of the minimum.
     """
-    _check_args(days, per_day, order)
+    _check_args(days, per_day, order, seed)
     base_slots = base.slots if isinstance(base, Plan) else base
     kept = base_slots[base_slots["day"] < from_day].copy()
     min_per = max(protocol.schedule.min_experiments_per_condition, per_condition or 0)
@@ -253,9 +253,11 @@ def replan(
     return _finish(protocol, slots, key, from_day - 1 + days, per_day, order, seed, min_per)
 
 
-def _check_args(days: int, per_day: int, order: str) -> None:
+def _check_args(days: int, per_day: int, order: str, seed: int = 0) -> None:
     if days < 1 or per_day < 1:
         raise HopstudyError("plan: --days and --per-day must be at least 1")
+    if seed < 0:
+        raise HopstudyError(f"plan: --seed must be a whole number >= 0, not {seed}")
     if order not in ("random", "block", "auto"):
         raise HopstudyError(f"plan: --order must be random, block or auto, not {order!r}")
 
@@ -409,6 +411,12 @@ def plan_study(
             base = plan_sql.plan_slots(wh, replan_from)
             if base.empty:
                 raise HopstudyError(f"plan: no stored plan {replan_from!r} in {wh.path}")
+            base_protocol = plan_sql.plan_protocol_id(wh, replan_from)
+            if base_protocol != protocol.protocol_id:
+                raise HopstudyError(
+                    f"{protocol_path}: is protocol version {protocol.protocol_id}, but plan {replan_from} was made"
+                    f" under {base_protocol}; re-plan with that protocol file (or plan anew)"
+                )
             done = plan_sql.ran_counts(wh, replan_from, from_day)
             plan = replan(protocol, base, done, from_day, days, per_day, order, seed, per_condition)
         stored = store_plan(wh, protocol, plan, str(protocol_path))

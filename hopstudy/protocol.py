@@ -23,7 +23,7 @@ PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
     @model_validator(mode="before")
     @classmethod
@@ -187,6 +187,13 @@ class Bed(_Strict):
     def _grain(cls, v: float) -> float:
         return _in_range("grain_diameter_m", v, 1e-6, 0.05, "m")
 
+    @field_validator("volume_fraction_range")
+    @classmethod
+    def _low_high(cls, v: list[float] | None) -> list[float] | None:
+        if v is not None and (len(v) != 2 or v[0] > v[1]):
+            raise ValueError("give [low, high] with low <= high")
+        return v
+
 
 class Robot(_Strict):
     mass_kg: PositiveFloat
@@ -245,6 +252,9 @@ class Protocol(_Strict):
         for gain in self.factors.ad_gains:
             if self.conversions.damping(gain) <= 0:
                 raise ValueError(f"conversions.damping gives a non-positive coefficient for gain {gain}")
+        if not self.factors.include_ce and (self.schedule.ce_every_day or self.schedule.ce_at_every_extension_gain_used):
+            raise ValueError("factors.include_ce is false but the schedule asks for CE controls"
+                             " (schedule.ce_every_day / ce_at_every_extension_gain_used)")
         return self
 
     @property

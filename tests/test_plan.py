@@ -143,3 +143,27 @@ def test_replan_through_the_cli_uses_the_stored_plan(tmp_path):
     res = run_cli("plan", str(PROTOCOL_PATH), "--replan", "Pnope", "--from-day", "5", "--days", "22",
                   "--per-day", "12", "--warehouse", wh)
     assert res.returncode == 1 and "no stored plan" in res.stderr
+
+
+def test_negative_seed_is_a_named_error(protocol):
+    from hopstudy.errors import HopstudyError
+
+    with pytest.raises(HopstudyError, match="--seed must be a whole number >= 0"):
+        make_plan(protocol, 25, 12, "auto", -1)
+
+
+def test_replan_refuses_another_protocol_version(tmp_path):
+    from tests.conftest import PROTOCOL_PATH, run_cli
+
+    wh = str(tmp_path / "w.duckdb")
+    res = run_cli("plan", str(PROTOCOL_PATH), "--days", "25", "--per-day", "12", "--out", str(tmp_path),
+                  "--warehouse", wh)
+    plan_id = res.stdout.split()[1].rstrip(":")
+    other = tmp_path / "other.toml"
+    other.write_text(PROTOCOL_PATH.read_text().replace("min_points = 3", "min_points = 4"))
+    res = run_cli("plan", str(other), "--replan", plan_id, "--from-day", "5", "--days", "22", "--per-day", "12",
+                  "--out", str(tmp_path), "--warehouse", wh)
+    assert res.returncode == 1 and "was made under" in res.stderr and res.stderr.count("\n") == 1
+    res = run_cli("plan", str(PROTOCOL_PATH), "--replan", plan_id, "--from-day", "5", "--days", "22",
+                  "--per-day", "12", "--out", str(tmp_path), "--warehouse", wh)
+    assert res.returncode == 0 and "over 26 days" in res.stdout

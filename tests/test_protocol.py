@@ -50,6 +50,9 @@ def test_hash_names_the_version_and_ignores_comments(protocol):
         ("discharge_jumps_min = 20", "discharge_jumps_min = 80", "daily_checks"),
         ("leg_neutral_m = 0.27", "leg_neutral_m = 0.35", "robot"),
         ("alpha = 0.05", "alpha = 5", "analysis.alpha"),
+        ("jumps = 25", "jumps = true", "experiment.jumps"),
+        ("include_ce = true", "include_ce = false", "include_ce"),
+        ("volume_fraction_range = [0.61, 0.63]", "volume_fraction_range = [0.7, 0.6]", "bed.volume_fraction_range"),
     ],
 )
 def test_bad_fields_are_rejected_with_their_name(old, new, field):

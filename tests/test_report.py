@@ -149,3 +149,23 @@ def test_report_says_when_the_analysis_is_stale(tmp_path: Path):
     assert any(c.startswith("The analysis is stale") for c in stale.caveats)
     html = stale.html.read_text(encoding="utf-8")
     assert "The analysis is stale" in html and "Table 1. Does the AD coefficient matter?" in html
+
+
+def test_headline_says_what_the_numbers_say():
+    import pandas as pd
+
+    from hopstudy.report.content import _headline
+
+    t4 = pd.DataFrame({"foot_radius_m": [0.038, 0.051], "extension_stiffness_n_per_m": [835.36, 835.36],
+                       "savings_pct": [-8.0, 12.0], "ci_low_pct": [-15.0, 9.0], "ci_high_pct": [-1.0, 15.0]})
+    t1 = pd.DataFrame({"p_value": [0.001, 0.4]})
+    heights = pd.DataFrame({"diff_mm": [float("nan")]})
+    lines = _headline({"table4_savings": t4, "table1_anova": t1, "heights_vs_ce": heights}, None, 0.05)
+    text = " ".join(lines)
+    assert "less energy per jump in 1 of 2" in text and "every" not in text
+    assert "mattered in 1 of 2" in text
+    assert "nan" not in text.lower() and "No apex-height comparison" in text
+    good = _headline({"table4_savings": t4.assign(savings_pct=[14.0, 12.0], ci_low_pct=[10.0, 9.0]),
+                      "table1_anova": t1.assign(p_value=[0.3, 0.4])}, None, 0.05)
+    assert "every foot and stiffness combination, each 95% CI above zero" in good[0]
+    assert "no detectable difference" in good[1]

@@ -64,6 +64,12 @@ def test_export_import_round_trip_is_exact(study_wh, tmp_path):
         jumps_before = wh.con.execute("SELECT * FROM jumps ORDER BY jump_id").df()
     manifest = json.loads((tmp_path / "export" / "hopstudy-export.json").read_text())
     assert manifest["tables"]["pot_sample_rows"] > 0 and (tmp_path / "export" / "experiments_raw.parquet").exists()
+    import duckdb
+
+    view = duckdb.connect().execute(
+        f"SELECT count(*), count(joules_per_jump) FROM read_parquet('{tmp_path / 'export' / 'views' / 'experiments.parquet'}')"
+    ).fetchone()
+    assert view[0] == manifest["views"]["experiments"] and view[1] > 0 and "jumps" in manifest["views"]
     res = run_cli("import", str(tmp_path / "export"), "--warehouse", str(tmp_path / "copy.duckdb"))
     assert res.returncode == 0, res.stderr
     with Warehouse.open(tmp_path / "copy.duckdb", read_only=True) as wh:

@@ -82,3 +82,21 @@ def test_protocol_check_prints_converted_values():
     res = run_cli("protocol", "check", str(PROTOCOL_PATH))
     assert res.returncode == 0, res.stderr
     assert "24 conditions" in res.stdout and "1091.36" in res.stdout and "849.67" in res.stdout
+
+
+def test_sql_output_for_scripts_keeps_lists_whole_and_names_as_given(tmp_path):
+    wh = tmp_path / "w.duckdb"
+    Warehouse.open(wh).close()
+    q = "SELECT range(1500) AS r, [1.5, NULL] AS x, 1 AS a, 2 AS a, 'nan'::DOUBLE AS n, 'x,y' AS s"
+    res = run_cli("sql", q, "--format", "csv", "--warehouse", str(wh))
+    assert res.returncode == 0, res.stderr
+    import csv as csvmod
+    import io
+
+    header, row = list(csvmod.reader(io.StringIO(res.stdout)))
+    assert header == ["r", "x", "a", "a", "n", "s"]
+    assert json.loads(row[0]) == list(range(1500)) and json.loads(row[1]) == [1.5, None]
+    assert row[2:] == ["1", "2", "", "x,y"]
+    res = run_cli("sql", q, "--format", "json", "--warehouse", str(wh))
+    rec = json.loads(res.stdout)[0]
+    assert rec["r"] == list(range(1500)) and rec["x"] == [1.5, None] and rec["n"] is None

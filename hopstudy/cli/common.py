@@ -15,7 +15,8 @@ from hopstudy.errors import HopstudyError
 
 app = typer.Typer(
     name="hopstudy",
-    help="Plan, ingest, review, simulate and analyse legged-robot hopping energy studies on granular media.",
+    help="Plan, ingest, review, simulate and analyse legged-robot hopping energy studies on granular media."
+    " Errors are one line; add --debug anywhere on the command line for the traceback.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,

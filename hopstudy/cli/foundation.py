@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import csv
+import decimal
+import io
 import json
 import math
 from pathlib import Path
@@ -64,7 +67,7 @@ def plan(
 
     result = stage(lambda: plan_study(protocol, days, per_day, order, seed, per_condition, out_dir, warehouse,
                                       replan_from, from_day))
-    out.print(f"plan {result.plan.plan_id}: {len(result.plan.slots)} experiments over {days} days"
+    out.print(f"plan {result.plan.plan_id}: {len(result.plan.slots)} experiments over {result.plan.days} days"
               f" ({'stored' if result.stored else 'already stored'} in {result.warehouse_path})")
     out.print(f"run sheet: {result.html_path}")
     out.print(f"run sheet (CSV): {result.csv_path}")
@@ -85,13 +88,18 @@ def sql(
 
     if fmt not in ("table", "csv", "json"):
         stage(lambda: (_ for _ in ()).throw(HopstudyError(f"sql: --format must be table, csv or json, not {fmt!r}")))
-    df = stage(lambda: read_only_query(warehouse, query))
+    res = stage(lambda: read_only_query(warehouse, query))
     if fmt == "csv":
-        typer.echo(df.to_csv(index=False), nl=False)
+        buf = io.StringIO()
+        writer = csv.writer(buf, lineterminator="\n")
+        writer.writerow(res.columns)
+        writer.writerows([_csv_cell(v) for v in row] for row in res.rows)
+        typer.echo(buf.getvalue(), nl=False)
     elif fmt == "json":
-        typer.echo(json.dumps(json.loads(df.to_json(orient="records", date_format="iso")), indent=None))
+        records = [{c: _json_value(v) for c, v in zip(res.columns, row)} for row in res.rows]
+        typer.echo(json.dumps(records, default=str, allow_nan=False))
     else:
-        typer.echo(_plain_table(df))
+        typer.echo(_plain_table(res))
 
 
 @app.command("export")
@@ -155,24 +163,51 @@ def status(
             out.print(line, markup=False)
 
 
+def _json_value(value):
+    """JSON-ready: NaN and infinities become null, lists recurse, dates and decimals become text."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, (list, tuple)):
+        return [_json_value(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _json_value(v) for k, v in value.items()}
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    if isinstance(value, decimal.Decimal):
+        return float(value)
+    return str(value)
+
+
+def _csv_cell(value) -> str:
+    """A CSV field: lists and structs as JSON (nothing elided), NULL and NaN as empty."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return ""
+    if isinstance(value, (list, tuple, dict)):
+        return json.dumps(_json_value(value), default=str)
+    return str(value)
+
+
 def _cell(value) -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return ""
     if isinstance(value, float):
         return f"{value:.6g}"
-    if isinstance(value, (list, tuple)) or type(value).__name__ == "ndarray":
-        items = list(value)
-        shown = ", ".join(str(v) for v in items[:3])
-        return f"[{shown}{', ...' if len(items) > 3 else ''}] ({len(items)})"
+    if isinstance(value, (list, tuple)):
+        shown = ", ".join(_cell(v) for v in value[:3])
+        return f"[{shown}{', ...' if len(value) > 3 else ''}] ({len(value)})"
     return str(value)
 
 
-def _plain_table(df) -> str:
+_NUMERIC = ("TINYINT", "SMALLINT", "INTEGER", "BIGINT", "HUGEINT", "UTINYINT", "USMALLINT", "UINTEGER", "UBIGINT",
+            "FLOAT", "DOUBLE", "DECIMAL")
+
+
+def _plain_table(res) -> str:
     """Aligned text columns, nothing cut: wide results stay readable when piped or paged."""
-    cols = [str(c) for c in df.columns]
-    rows = [[_cell(v) for v in row] for row in df.itertuples(index=False)]
+    cols = list(res.columns)
+    rows = [[_cell(v) for v in row] for row in res.rows]
     widths = [max([len(c)] + [len(r[i]) for r in rows]) for i, c in enumerate(cols)]
-    numeric = [df[c].dtype.kind in "iuf" for c in df.columns]
+    numeric = [t.upper().startswith(_NUMERIC) for t in res.types]
 
     def fmt(values):
         return "  ".join(v.rjust(w) if num else v.ljust(w) for v, w, num in zip(values, widths, numeric)).rstrip()

@@ -604,22 +604,45 @@ def _provenance(wh, known: set[str], plan: dict | None, proto: dict | None, now:
             "warehouse": str(wh.path), "schema_version": wh.schema_version(), "analysis_at": last}
 
 
-def _headline(tables: dict[str, pd.DataFrame | None], energy: pd.DataFrame | None) -> list[str]:
-    """A few sentences with the study's key numbers."""
+def _headline(tables: dict[str, pd.DataFrame | None], energy: pd.DataFrame | None, alpha: float = 0.05) -> list[str]:
+    """A few sentences with the study's key numbers, worded by what the numbers say."""
     lines = []
     t4 = sort_design(tables.get("table4_savings"))
-    if t4 is not None and not t4.empty:
+    if t4 is not None and not t4.empty and "savings_pct" in t4:
+        rows = [r for r in t4.itertuples() if finite(r.savings_pct)]
         parts = [f"{FOOT(r.foot_radius_m)} foot, {K(r.extension_stiffness_n_per_m)}: {r.savings_pct:.1f} %"
                  + (f" (95% CI {r.ci_low_pct:.1f} to {r.ci_high_pct:.1f})" if finite(r.ci_low_pct) else "")
-                 for r in t4.itertuples()]
-        lines.append("Active damping saved energy per jump in every foot and stiffness combination: " + "; ".join(parts) + ".")
+                 for r in rows]
+        saved = [r for r in rows if r.savings_pct > 0]
+        clear = [r for r in saved if finite(r.ci_low_pct) and r.ci_low_pct > 0]
+        if not rows:
+            lines.append("No savings could be computed (see the notes of Table 4).")
+        elif len(clear) == len(rows):
+            lines.append("Active damping saved energy per jump in every foot and stiffness combination, each 95% CI"
+                         " above zero: " + "; ".join(parts) + ".")
+        elif len(saved) == len(rows):
+            lines.append(f"Active damping used less energy per jump in every foot and stiffness combination, with a"
+                         f" 95% CI above zero in {len(clear)} of {len(rows)}: " + "; ".join(parts) + ".")
+        else:
+            lines.append(f"Active damping used less energy per jump in {len(saved)} of {len(rows)} foot and stiffness"
+                         " combinations: " + "; ".join(parts) + ".")
     t1 = tables.get("table1_anova")
-    if t1 is not None and not t1.empty and "p_value" in t1:
-        lines.append(f"The AD coefficient itself did not matter much: Table 1 ANOVA p from {t1['p_value'].min():.2f} "
-                     f"to {t1['p_value'].max():.2f}.")
+    if t1 is not None and not t1.empty and "p_value" in t1 and t1["p_value"].notna().any():
+        p = t1["p_value"].dropna()
+        span = f"Table 1 ANOVA p from {p.min():.2g} to {p.max():.2g}"
+        below = int((p < alpha).sum())
+        if below == 0:
+            lines.append(f"The AD coefficient itself made no detectable difference to the energy: {span}"
+                         f" (none below {alpha:g}).")
+        else:
+            lines.append(f"The AD coefficient mattered in {below} of {len(p)} foot and stiffness combinations: {span}.")
     h = tables.get("heights_vs_ce")
     if h is not None and not h.empty and "diff_mm" in h:
-        lines.append(f"Apex height, AD minus CE: {h['diff_mm'].min():+.1f} to {h['diff_mm'].max():+.1f} mm across conditions.")
+        d = h["diff_mm"].dropna()
+        if d.empty:
+            lines.append("No apex-height comparison was possible (see the notes of the height table).")
+        else:
+            lines.append(f"Apex height, AD minus CE: {d.min():+.1f} to {d.max():+.1f} mm across {len(d)} conditions.")
     if energy is not None and not energy.empty:
         lines.append(f"{int(energy['n'].sum())} experiments with a usable energy over {len(energy)} conditions, "
                      f"{energy['n'].min()}-{energy['n'].max()} per condition.")
@@ -673,7 +696,7 @@ def collect(wh, now: datetime) -> dict:
         "section_title": dict(SECTIONS),
         "caveats": caveats,
         "stale": stale,
-        "headline": _headline(tables, energy),
+        "headline": _headline(tables, energy, alpha),
         "protocol": protocol,
         "plan": _plan_section(wh, plan),
         "quality": _quality_section(wh, known, tables, alpha),

@@ -97,3 +97,8 @@ def ran_counts(wh: Warehouse, plan_id: str, before_day: int) -> dict[str, int]:
         [plan_id, before_day],
     ).fetchall()
     return {cid: int(n) for cid, n in rows}
+
+
+def plan_protocol_id(wh: Warehouse, plan_id: str) -> str | None:
+    row = wh.con.execute("SELECT protocol_id FROM plans WHERE plan_id = ?", [plan_id]).fetchone()
+    return row[0] if row else None

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import duckdb
-import pandas as pd
 
 from hopstudy.errors import HopstudyError
 from hopstudy.store.db import Warehouse
@@ -13,7 +13,16 @@ from hopstudy.store.db import Warehouse
 _READ_TYPES = {"SELECT", "EXPLAIN", "PRAGMA"}
 
 
-def read_only_query(path: str | Path | None, sql: str) -> pd.DataFrame:
+@dataclass(frozen=True)
+class QueryResult:
+    """Rows of the last statement as plain Python values (lists stay lists, NULL is None)."""
+
+    columns: tuple[str, ...]
+    types: tuple[str, ...]
+    rows: list[tuple]
+
+
+def read_only_query(path: str | Path | None, sql: str) -> QueryResult:
     """Run one or more read statements on a read-only connection; the last one's rows are returned."""
     try:
         statements = duckdb.connect(":memory:").extract_statements(sql)
@@ -32,6 +41,8 @@ def read_only_query(path: str | Path | None, sql: str) -> pd.DataFrame:
             result = None
             for st in statements:
                 result = wh.con.execute(st.query)
-            return result.df()
+            description = result.description or []
+            rows = result.fetchall() if description else []
+            return QueryResult(tuple(d[0] for d in description), tuple(str(d[1]) for d in description), rows)
         except duckdb.Error as exc:
             raise HopstudyError(f"sql: {str(exc).splitlines()[0]}") from exc

@@ -33,6 +33,18 @@ def _tables(wh: Warehouse) -> list[str]:
     return [r[0] for r in rows]
 
 
+_VIEWS_LEFT_OUT = {"pot_samples"}
+
+
+def _views(wh: Warehouse) -> list[str]:
+    """Public views worth a copy of their own (the raw sample view repeats its table, so it is left out)."""
+    rows = wh.con.execute(
+        "SELECT view_name FROM duckdb_views() WHERE NOT internal AND NOT temporary AND schema_name = 'main'"
+        " AND database_name = current_database() ORDER BY view_name"
+    ).fetchall()
+    return [r[0] for r in rows if r[0] not in _VIEWS_LEFT_OUT]
+
+
 def _quote(name: str) -> str:
     return '"' + name.replace('"', '""') + '"'
 
@@ -42,7 +54,9 @@ def _sql_path(path: Path) -> str:
 
 
 def export_warehouse(wh: Warehouse, directory: str | Path) -> TransferReport:
-    """Write every table to `<dir>/<table>.parquet` and a manifest with the schema version and row counts."""
+    """Write every table to `<dir>/<table>.parquet`, the public views to `<dir>/views/<view>.parquet`
+    (so other engines get joules per jump and review decisions without hopstudy's SQL), and a
+    manifest with the schema version and row counts."""
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
     counts = {}
@@ -50,8 +64,17 @@ def export_warehouse(wh: Warehouse, directory: str | Path) -> TransferReport:
         target = out / f"{table}.parquet"
         wh.con.execute(f"COPY {_quote(table)} TO {_sql_path(target)} (FORMAT parquet, COMPRESSION zstd)")
         counts[table] = int(wh.con.execute(f"SELECT count(*) FROM {_quote(table)}").fetchone()[0])
+    views = {}
+    if _views(wh):
+        (out / "views").mkdir(exist_ok=True)
+    for view in _views(wh):
+        target = out / "views" / f"{view}.parquet"
+        wh.con.execute(f"COPY (SELECT * FROM {_quote(view)}) TO {_sql_path(target)} (FORMAT parquet, COMPRESSION zstd)")
+        views[view] = int(wh.con.execute(f"SELECT count(*) FROM {_quote(view)}").fetchone()[0])
     manifest = {"format": "hopstudy-parquet-export", "format_version": 1, "schema_version": wh.schema_version(),
-                "hopstudy_version": __version__, "tables": counts}
+                "hopstudy_version": __version__, "tables": counts, "views": views,
+                "note": "tables/*.parquet rebuild the warehouse (hopstudy import); views/*.parquet are read-only"
+                        " copies of the public views (experiments, jumps, ...) for other engines"}
     (out / MANIFEST).write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n", encoding="utf-8")
     return TransferReport(out, manifest["schema_version"], counts)
 
