@@ -117,8 +117,10 @@ def test_identical_bytes_keep_decisions_and_changed_samples_return_to_pending(wh
     lines[target] = b",".join([seq, t_ms, str(int(counts) + 1).encode(), mode])
     log.write_bytes(b"\n".join(lines))
     assert load_into_warehouse(w, log) == "new_version"
+    assert w.con.execute("SELECT count(*) FROM jump_detections WHERE stale").fetchone()[0] == N_JUMPS
+    assert w.con.execute("SELECT count(*) FROM jumps").fetchone()[0] == 0
     report = segment_all(w, protocol)
-    assert report.n_stale_marked == N_JUMPS and report.n_jumps == N_JUMPS
+    assert report.n_stale_marked == 0 and report.n_jumps == N_JUMPS
     after = w.query_df("SELECT jump_id, signal_sha256 FROM jumps ORDER BY jump_index")
     changed = [j for j, a, b in zip(after.jump_id, before.signal_sha256, after.signal_sha256) if a != b]
     assert changed == ["D01-E01/2"]

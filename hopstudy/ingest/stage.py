@@ -45,12 +45,14 @@ class FileResult:
 
 @dataclass(frozen=True)
 class IngestReport:
-    """Files ingested / unchanged / new versions, damage per file, plan deviations, warnings."""
+    """Files ingested / unchanged / new versions, damage per file, plan deviations (missing, unplanned,
+    repeated: planned experiments run more than once), warnings."""
 
     files: tuple[FileResult, ...]
     missing_planned: tuple[str, ...]
     unplanned_runs: tuple[str, ...]
     warnings: tuple[str, ...] = field(default=())
+    repeated_runs: tuple[str, ...] = field(default=())
 
     def _paths(self, outcome: str) -> tuple[str, ...]:
         return tuple(f.path for f in self.files if f.outcome == outcome)
@@ -195,12 +197,36 @@ def _charger(ctx: _Context, raw: _Raw) -> FileResult:
 
 # -- pot logs ---------------------------------------------------------------------------------
 
+def _pot_clash(ctx: _Context, exp: str, path: str, sha256: str, *, stored_only: bool = False) -> str | None:
+    """Why these pot-log bytes cannot be this experiment's log: stored for another experiment, or the
+    experiment already has a different current pot log under another path."""
+    stored = ingest_sql.pot_experiment(ctx.wh, sha256)
+    if stored and stored != exp:
+        return f"these bytes are already ingested for experiment {stored}, not {exp}"
+    other = None if stored_only else ingest_sql.other_current_pot_log(ctx.wh, exp, path, sha256)
+    if other:
+        return (f"experiment {exp} already has pot log {other}; to replace it, put the new bytes at {other}"
+                " and ingest that (a new version)")
+    return None
+
+
 def _pot(ctx: _Context, raw: _Raw, experiment_id: str | None = None) -> FileResult:
+    wanted = experiment_id or ctx.experiment_id
+    clash = _pot_clash(ctx, wanted, raw.path, raw.sha256, stored_only=True) if wanted else None
+    if clash:
+        raise HopstudyError(f"{raw.path}: {clash}")
     done = _unchanged(ctx, raw, "pot")
     if done:
         return done
-    pot = read_pot_log(raw.data, raw.path, experiment_id or ctx.experiment_id)
-    exp = pot.header.experiment_id
+    header = parse_header(raw.data, raw.path, wanted)
+    exp = header.experiment_id
+    if not exp:
+        raise HopstudyError(f"{raw.path}:{header.header_lines}: no experiment id: give `# experiment:` in the"
+                            " header or --experiment")
+    clash = _pot_clash(ctx, exp, raw.path, raw.sha256)
+    if clash:
+        raise HopstudyError(f"{raw.path}: {clash}")
+    pot = read_pot_log(raw.data, raw.path, wanted)
     with ctx.wh.transaction():
         outcome, version = _begin_version(ctx, raw, "pot", pot.lines_total, pot.lines_damaged, exp)
         ingest_sql.insert_damaged(ctx.wh, raw.sha256, pot.damaged_line_no,
@@ -208,7 +234,7 @@ def _pot(ctx: _Context, raw: _Raw, experiment_id: str | None = None) -> FileResu
         if not ingest_sql.pot_stored(ctx.wh, raw.sha256):
             ingest_sql.insert_pot_log(ctx.wh, raw.sha256, raw.path, pot)
         else:
-            ctx.wh.con.execute("UPDATE pot_logs SET status = 'current' WHERE source_sha256 = ?", [raw.sha256])
+            ingest_sql.make_pot_current(ctx.wh, raw.sha256)
     return FileResult(raw.path, "pot", raw.sha256, outcome, version, pot.lines_total, pot.lines_damaged, exp)
 
 
@@ -287,6 +313,72 @@ def _condition_from_sheet(ctx: _Context, row: pd.Series) -> str | None:
     return None if hit.empty else str(hit["condition_id"].iloc[0])
 
 
+def _day(value) -> str:
+    return str(pd.Timestamp(value).date())
+
+
+def _number_key(value) -> float | None:
+    return None if value is None or pd.isna(value) else round(float(value), 6)
+
+
+def _run_key(exp, date, charged_mah, charger_sha256, pot_sha256, starts, jumps, duration_min) -> tuple:
+    """What makes two sheet rows the same run: id, date, charge (charger log bytes, else mAh), pot log
+    bytes, starts, jumps, duration."""
+    charge = ("log", charger_sha256) if _given(charger_sha256) else ("mah", _number_key(charged_mah))
+    pot = pot_sha256 if _given(pot_sha256) else None
+    return (exp, _day(date), charge, pot, int(starts), int(jumps), _number_key(duration_min))
+
+
+class _Claims:
+    """The runs other current sheets already hold: by content (each matched once) and by charger log."""
+
+    def __init__(self, others: pd.DataFrame):
+        self.by_run: dict[tuple, list[tuple[str, int]]] = {}
+        self.by_charger: dict[str, tuple[str, str, int]] = {}
+        for r in others.itertuples(index=False):
+            key = _run_key(r.experiment_id, r.date, r.sheet_charged_mah, r.charger_sha256, r.pot_sha256, r.starts,
+                           r.jumps, r.duration_min)
+            self.by_run.setdefault(key, []).append((r.sheet_path, int(r.line_no)))
+            for charger in (r.charger_sha256, r.charger_path):
+                if _given(charger):
+                    self.by_charger.setdefault(charger, (r.experiment_id, r.sheet_path, int(r.line_no)))
+
+    def take_same_run(self, rec: dict) -> tuple[str, int] | None:
+        """(sheet, line) of an identical run held by another sheet, which then counts as matched."""
+        key = _run_key(rec["experiment_id"], rec["date"], rec["sheet_charged_mah"], rec["charger_sha256"],
+                       rec["pot_sha256"], rec["starts"], rec["jumps"], rec["duration_min"])
+        held = self.by_run.get(key)
+        return held.pop(0) if held else None
+
+    def charger_owner(self, rec: dict) -> tuple[str, str, int] | None:
+        return self.by_charger.get(rec["charger_sha256"]) or self.by_charger.get(rec["charger_path"])
+
+
+def _check_charger_free(claims: _Claims, charger_lines: dict[str, int], rec: dict, where: str) -> None:
+    """One charger log is one experiment's recharge: it may back one current run only."""
+    path = rec["charger_path"]
+    line = charger_lines.get(rec["charger_sha256"]) or charger_lines.get(path)
+    if line:
+        raise HopstudyError(f"{where}: {rec['experiment_id']}: charger log {path} is already used on line {line}"
+                            " of this sheet (one charger log per experiment run)")
+    owner = claims.charger_owner(rec)
+    if owner:
+        raise HopstudyError(f"{where}: {rec['experiment_id']}: charger log {path} already backs experiment"
+                            f" {owner[0]} ({owner[1]} line {owner[2]}); one charger log per experiment run")
+
+
+def _check_pot_free(ctx: _Context, pot_of: dict[str, tuple[str, int]], rec: dict, where: str) -> None:
+    """Before anything is written: the pot log may not clash with the experiment's current pot log."""
+    exp, path = rec["experiment_id"], rec["pot_path"]
+    mine = pot_of.get(exp)
+    if mine and mine[0] != path:
+        raise HopstudyError(f"{where}: {exp}: pot log {path} differs from {mine[0]} on line {mine[1]}"
+                            " (one pot log per experiment)")
+    clash = _pot_clash(ctx, exp, path, rec["pot_sha256"])
+    if clash:
+        raise HopstudyError(f"{where}: pot log {path}: {clash}")
+
+
 def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
     done = _unchanged(ctx, raw, "sheet")
     if done:
@@ -296,9 +388,13 @@ def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
     slots = _slots(ctx)
     by_id = {r["experiment_id"]: r for _, r in slots.iterrows()} if not slots.empty else {}
     base = Path(raw.path).parent
+    parsed: dict[str, tuple[_Raw, ChargeLog]] = {}
     chargers: dict[str, tuple[_Raw, ChargeLog]] = {}
+    charger_lines: dict[str, int] = {}
     pots: list[tuple[str, str]] = []
+    pot_of: dict[str, tuple[str, int]] = {}
     seen = ingest_sql.runs_so_far(ctx.wh, raw.path)
+    claims = _Claims(ingest_sql.other_sheet_runs(ctx.wh, raw.path))
     out = []
     for _, row in rows.iterrows():
         where = f"{raw.path}:{row['line_no']}"
@@ -320,17 +416,28 @@ def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
             rec["condition_id"] = _condition_from_sheet(ctx, row)
         if _given(row["charger_log"]):
             log_raw = _read(base / row["charger_log"])
-            if log_raw.path not in chargers:
-                chargers[log_raw.path] = (log_raw, parse_charger(log_raw))
-            charged = chargers[log_raw.path][1].charge_for_experiment(log_raw.path)
+            if log_raw.path not in parsed:
+                parsed[log_raw.path] = (log_raw, parse_charger(log_raw))
+            charged = parsed[log_raw.path][1].charge_for_experiment(log_raw.path)
             if _given(row["sheet_charged_mah"]) and abs(row["sheet_charged_mah"] - charged) > 1:
                 raise HopstudyError(f"{where}: charged_mah {row['sheet_charged_mah']:g} contradicts {log_raw.path}"
                                     f" ({charged:g} mAh)")
             rec.update(charger_path=log_raw.path, charger_sha256=log_raw.sha256, sheet_charged_mah=None)
         if _given(row["pot_log"]):
             pot_path, pot_sha = _peek_pot(base / row["pot_log"], exp)
-            pots.append((pot_path, exp))
             rec.update(pot_path=pot_path, pot_sha256=pot_sha)
+        same = claims.take_same_run(rec)
+        if same:
+            ctx.warnings.append(f"{where}: {exp} skipped: already ingested from {same[0]} line {same[1]}")
+            continue
+        if rec["charger_sha256"]:
+            _check_charger_free(claims, charger_lines, rec, where)
+            charger_lines[rec["charger_sha256"]] = charger_lines[rec["charger_path"]] = int(rec["line_no"])
+            chargers[rec["charger_path"]] = parsed[rec["charger_path"]]
+        if rec["pot_path"]:
+            _check_pot_free(ctx, pot_of, rec, where)
+            pot_of[exp] = (rec["pot_path"], int(rec["line_no"]))
+            pots.append((rec["pot_path"], exp))
         seen[exp] = seen.get(exp, 0) + 1
         rec["run"] = seen[exp]
         out.append(rec)
@@ -395,7 +502,12 @@ def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: s
     pva = plan_vs_actual(wh)
     missing = tuple(pva.loc[pva["status"] == "missing", "experiment_id"]) if not pva.empty else ()
     unplanned = tuple(pva.loc[pva["status"] == "unplanned", "experiment_id"]) if not pva.empty else ()
-    return IngestReport(tuple(ctx.done.values()), missing, unplanned, tuple(ctx.warnings))
+    repeated = pva[pva["status"] == "repeated"] if not pva.empty else pva
+    if len(repeated):
+        ctx.warnings.append("repeated runs (each counted): "
+                            + ", ".join(f"{e} x{n}" for e, n in zip(repeated["experiment_id"], repeated["runs"])))
+    return IngestReport(tuple(ctx.done.values()), missing, unplanned, tuple(ctx.warnings),
+                        tuple(repeated["experiment_id"]) if len(repeated) else ())
 
 
 def plan_vs_actual(wh: Warehouse, plan_id: str | None = None) -> pd.DataFrame:

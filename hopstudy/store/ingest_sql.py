@@ -51,18 +51,26 @@ def next_version(wh: Warehouse, path: str) -> int:
 
 
 def supersede(wh: Warehouse, path: str) -> list[str]:
-    """Mark the current version of a path superseded and everything derived from it stale."""
+    """Mark the current version of a path superseded and everything derived from it stale, jump
+    detections of a superseded pot log included. Bytes still current under another path keep their rows."""
     shas = [r[0] for r in wh.con.execute(
         "SELECT sha256 FROM raw_files WHERE path = ? AND status = 'current'", [path]).fetchall()]
     if not shas:
         return []
     wh.con.execute("UPDATE raw_files SET status = 'superseded' WHERE path = ? AND status = 'current'", [path])
+    gone = [r[0] for r in wh.con.execute(
+        "SELECT s FROM (SELECT unnest(?::TEXT[]) AS s) WHERE s NOT IN"
+        " (SELECT sha256 FROM raw_files WHERE status = 'current')", [shas]).fetchall()]
+    if not gone:
+        return shas
     for table in _DERIVED:
         wh.con.execute(
             f"UPDATE {table} SET status = 'stale' WHERE source_sha256 IN (SELECT unnest(?::TEXT[]))"
             " AND status = 'current'",
-            [shas],
+            [gone],
         )
+    wh.con.execute("UPDATE jump_detections SET stale = TRUE WHERE source_sha256 IN (SELECT unnest(?::TEXT[]))"
+                   " AND NOT stale", [gone])
     return shas
 
 
@@ -97,6 +105,29 @@ def insert_damaged(wh: Warehouse, sha256: str, line_no: np.ndarray, reason: list
 
 def pot_stored(wh: Warehouse, sha256: str) -> bool:
     return wh.con.execute("SELECT 1 FROM pot_logs WHERE source_sha256 = ? LIMIT 1", [sha256]).fetchone() is not None
+
+
+def pot_experiment(wh: Warehouse, sha256: str) -> str | None:
+    """The experiment id these pot-log bytes were stored for, if they are stored."""
+    row = wh.con.execute("SELECT experiment_id FROM pot_logs WHERE source_sha256 = ? LIMIT 1", [sha256]).fetchone()
+    return row[0] if row else None
+
+
+def other_current_pot_log(wh: Warehouse, experiment_id: str, path: str, sha256: str) -> str | None:
+    """The path of a different current pot log of this experiment under another path, if any."""
+    row = wh.con.execute(
+        "SELECT r.path FROM raw_files r JOIN pot_logs p ON p.source_sha256 = r.sha256"
+        " WHERE r.kind = 'pot' AND r.status = 'current' AND r.path <> ? AND r.sha256 <> ? AND p.experiment_id = ?"
+        " ORDER BY r.path LIMIT 1",
+        [path, sha256, experiment_id],
+    ).fetchone()
+    return row[0] if row else None
+
+
+def make_pot_current(wh: Warehouse, sha256: str) -> None:
+    """Bytes stored before are current again: their pot-log row and jump detections come back."""
+    wh.con.execute("UPDATE pot_logs SET status = 'current' WHERE source_sha256 = ?", [sha256])
+    wh.con.execute("UPDATE jump_detections SET stale = FALSE WHERE source_sha256 = ? AND stale", [sha256])
 
 
 def insert_pot_log(wh: Warehouse, sha256: str, path: str, pot: PotLog) -> None:
@@ -231,15 +262,31 @@ def insert_experiments(wh: Warehouse, sha256: str, rows: pd.DataFrame) -> None:
         wh.con.unregister("_experiments")
 
 
+_OTHER_SHEETS = ("WITH sheets AS (SELECT sha256, min(path) AS path FROM raw_files"
+                 " WHERE kind = 'sheet' AND status = 'current' AND path <> ? GROUP BY sha256)")
+
+
 def runs_so_far(wh: Warehouse, exclude_path: str) -> dict[str, int]:
     """Runs per experiment id in the current sheets other than this path (to number repeats)."""
     rows = wh.con.execute(
-        "SELECT e.experiment_id, count(*) FROM experiments_raw e JOIN raw_files r"
-        " ON r.sha256 = e.source_sha256 AND r.status = 'current' AND r.kind = 'sheet'"
-        " WHERE e.status = 'current' AND r.path <> ? GROUP BY 1",
+        f"{_OTHER_SHEETS} SELECT e.experiment_id, count(*) FROM experiments_raw e"
+        " JOIN sheets s ON s.sha256 = e.source_sha256 WHERE e.status = 'current' GROUP BY 1",
         [exclude_path],
     ).fetchall()
     return {r[0]: int(r[1]) for r in rows}
+
+
+def other_sheet_runs(wh: Warehouse, exclude_path: str) -> pd.DataFrame:
+    """Current experiment rows of the current sheets other than this path, with the sheet's path and the
+    SHA-256 of the charger log that backs each row now."""
+    return wh.query_df(
+        f"{_OTHER_SHEETS} SELECT s.path AS sheet_path, e.line_no, e.experiment_id, e.date, e.sheet_charged_mah,"
+        " e.charger_path, coalesce(c.source_sha256, e.charger_sha256) AS charger_sha256, e.pot_sha256,"
+        " e.starts, e.jumps, e.duration_min FROM experiments_raw e JOIN sheets s ON s.sha256 = e.source_sha256"
+        " LEFT JOIN charges c ON c.path = e.charger_path AND c.status = 'current'"
+        " WHERE e.status = 'current' ORDER BY s.path, e.line_no",
+        [exclude_path],
+    )
 
 
 def conditions_frame(wh: Warehouse, protocol_id: str | None = None) -> pd.DataFrame:
