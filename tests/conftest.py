@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED = ROOT.parent / "shared"
+SHARED = (ROOT.parent / "shared").resolve()
 PROTOCOL_PATH = ROOT / "protocols" / "roberts-koditschek-2021.toml"
 
 
