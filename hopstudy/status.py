@@ -28,7 +28,8 @@ class StudyStatus:
         if "raw_files" in s:
             r = s["raw_files"]
             out.append(f"raw files: {r['current_files']} current ({r['sheets']} sheets, {r['charger_logs']} charger,"
-                       f" {r['passive_calibrations']} passive, {r['pot_logs']} pot), {r['superseded_versions']} superseded;"
+                       f" {r['passive_calibrations']} passive, {r['pot_logs']} pot; {r.get('charger_records', 0)} charger records),"
+                       f" {r['superseded_versions']} superseded;"
                        f" {r['lines_damaged']} of {r['lines_total']} lines damaged in {r['files_with_damage']} files")
         if "jumps" in s:
             j = s["jumps"]

@@ -48,7 +48,7 @@ def test_status_counts_what_is_planned_run_damaged_and_pending(study_wh):
     assert st["plan"]["planned_experiments"] == len(plan.slots) == 240
     assert st["experiments"]["run"] == n_exp
     assert st["raw_files"]["pot_logs"] == n_pot > 0
-    assert st["raw_files"]["lines_damaged"] == damaged
+    assert st["raw_files"]["lines_damaged"] == damaged and st["raw_files"]["charger_records"] > 0
     assert st["jumps"]["detected"] == n_jumps
     assert st["jumps"]["rejected"] == 1 and st["jumps"]["pending_review"] == n_jumps - 1
     assert st["analysis_stale"] is True

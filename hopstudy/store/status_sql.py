@@ -41,6 +41,9 @@ def status_counts(wh: Warehouse) -> dict[str, dict]:
                    coalesce(sum(lines_damaged) FILTER (WHERE status = 'current'), 0) AS lines_damaged,
                    count(*) FILTER (WHERE status = 'current' AND lines_damaged > 0) AS files_with_damage
             FROM raw_files""")
+    if _exists(wh, "charger_records"):
+        out["raw_files"]["charger_records"] = _one(
+            wh, "SELECT count(*) AS n FROM charger_records WHERE status = 'current'")["n"]
     if _exists(wh, "experiments"):
         out["experiments"] = _one(wh, """
             SELECT count(*) FILTER (WHERE status <> 'stale') AS run,
