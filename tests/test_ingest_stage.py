@@ -226,33 +226,37 @@ CHILD = textwrap.dedent("""
     from hopstudy.store.db import Warehouse
     wh = Warehouse.open(sys.argv[1])
     print("ready", flush=True)
-    ingest_paths(wh, sys.argv[2:])
+    for path in sys.argv[2:]:
+        ingest_paths(wh, [path])
+        print("file", flush=True)
     print("done", flush=True)
 """)
 
 
 def test_sigkill_mid_ingest_leaves_no_partial_rows_and_the_next_ingest_succeeds(tmp_path):
-    logs = _big_logs(tmp_path, 3)
+    n_logs = 5
+    logs = _big_logs(tmp_path, n_logs)
     db = tmp_path / "w.duckdb"
     Warehouse.open(db).close()
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     child = subprocess.Popen([sys.executable, "-c", CHILD, str(db), *map(str, logs)], stdout=subprocess.PIPE,
                              env=env, text=True)
     assert child.stdout.readline().strip() == "ready"
-    time.sleep(0.7)
+    assert child.stdout.readline().strip() == "file"
+    time.sleep(0.08)
     os.kill(child.pid, signal.SIGKILL)
     child.wait()
     with Warehouse.open(db) as wh:
         files = wh.con.execute("SELECT count(*) FROM raw_files").fetchone()[0]
         per_log = wh.query_df("SELECT source_sha256, count(*) AS n FROM pot_samples GROUP BY 1")
         logs_rows = wh.query_df("SELECT source_sha256, n_samples FROM pot_logs")
-        assert files < 3 and len(logs_rows) == files == len(per_log)
+        assert 1 <= files < n_logs and len(logs_rows) == files == len(per_log)
         assert dict(zip(per_log["source_sha256"], per_log["n"])) == dict(zip(logs_rows["source_sha256"],
                                                                              logs_rows["n_samples"]))
         rep = ingest_paths(wh, logs)
-        assert len(rep.ingested) == 3 - files
-        assert wh.con.execute("SELECT count(*) FROM pot_logs").fetchone()[0] == 3
-        assert wh.con.execute("SELECT count(*) FROM pot_samples").fetchone()[0] == 3 * 720000
+        assert len(rep.ingested) == n_logs - files
+        assert wh.con.execute("SELECT count(*) FROM pot_logs").fetchone()[0] == n_logs
+        assert wh.con.execute("SELECT count(*) FROM pot_samples").fetchone()[0] == n_logs * 720000
 
 
 def test_second_process_waits_briefly_then_says_busy(tmp_path):
