@@ -14,19 +14,13 @@ minutes). A given warehouse is copied, never written to.
 from __future__ import annotations
 
 import argparse
-import shutil
 import statistics
 import tempfile
 import time
 import warnings
 from pathlib import Path
 
-
-def _whole_study(tmp: Path) -> Path:
-    from hopstudy.demo import run_demo
-
-    print("making a whole study with the demo (300 experiments) ...", flush=True)
-    return run_demo(tmp / "demo", seed=2021, size="full", progress=False, formats=("html",)).warehouse
+from whole_study import whole_study_copy
 
 
 def _baseline(wh, protocol) -> float:
@@ -90,9 +84,7 @@ def main() -> None:
     t_import = time.perf_counter() - t0
     with tempfile.TemporaryDirectory(prefix="bench-analyze-") as tmpdir:
         tmp = Path(tmpdir)
-        source = args.warehouse or _whole_study(tmp)
-        path = tmp / "bench.duckdb"
-        shutil.copy(source, path)
+        path = whole_study_copy(tmp, args.warehouse)
         with Warehouse.open(path) as wh:
             n_exp = wh.con.execute("SELECT count(*) FROM experiments WHERE status = 'ok'").fetchone()[0]
             n_jumps = wh.con.execute("SELECT count(*) FROM jumps WHERE decision = 'accepted'").fetchone()[0]

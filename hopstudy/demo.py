@@ -242,21 +242,6 @@ def _review(wh) -> tuple[int, int]:
     return accepted.n_accepted, rejected
 
 
-def _calibrate(wh, predictions: pd.DataFrame) -> dict[float, float]:
-    """Store the paper's per-stiffness calibration offsets (measured CE mean minus simulated CE)."""
-    from hopstudy.sim.sweep import calibration_offsets
-    from hopstudy.store import report_sql, sim_sql
-
-    energy = report_sql.energy_by_condition(wh, report_sql.relations(wh))
-    if energy is None or energy.empty:
-        return {}
-    ce = energy[energy["controller"] == "CE"]
-    means = ce.groupby("extension_stiffness_n_per_m")["mean_joules_per_jump"].mean().to_dict()
-    offsets = calibration_offsets(predictions, means)
-    sim_sql.save_calibration(wh, str(predictions["run_id"].iloc[0]), offsets)
-    return offsets
-
-
 def _summary(result_tables: dict[str, pd.DataFrame]) -> tuple[pd.DataFrame, tuple[str, ...]]:
     t4 = result_tables.get("table4_savings")
     if t4 is None or t4.empty:
@@ -292,6 +277,7 @@ def run_demo(workdir: str | Path = ".", warehouse: str | Path | None = None, see
     from hopstudy.protocol import load_protocol
     from hopstudy.report import build_report
     from hopstudy.runsheet import write_run_sheet
+    from hopstudy.sim.stage import calibrate_run
     from hopstudy.sim.sweep import predict_protocol, run_sweep
     from hopstudy.store import Warehouse, report_sql, sim_sql
     from hopstudy.synth.study import write_study
@@ -336,7 +322,7 @@ def run_demo(workdir: str | Path = ".", warehouse: str | Path | None = None, see
             grid = sweep_grid(shape)
             sweep = run_sweep(grid, mode="paper", progress=False, detail=True)
             sim_sql.save_predictions(wh, sweep, run_id=f"demo-{seed}-figure2", sweep_name="figure2", mode="paper")
-            offsets = _calibrate(wh, pred)
+            offsets = calibrate_run(wh, pred)
             note(f"{len(pred)} conditions, {len(grid)} sweep points; offsets "
                  + ", ".join(f"{k:.0f} N/m {v:+.1f} J" for k, v in sorted(offsets.items())))
         with steps.step("analyze", "Analyse (tables 1-5, heights, models, power)") as note:

@@ -481,7 +481,7 @@ def _expected_for(wh, protocol) -> Callable[[str], tuple[int, float]]:
 
     def lookup(pid: str | None) -> tuple[int, float]:
         if pid not in cache:
-            content = plan_sql.load_protocol_json(wh, pid) if jumps_sql._has_table(wh, "protocols") else None
+            content = plan_sql.load_protocol_json(wh, pid) if wh.has_relation("protocols") else None
             if content is None:
                 cache[pid] = (DEFAULT_EXPECTED_JUMPS, DEFAULT_START_MARK_M)
             else:

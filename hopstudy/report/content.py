@@ -444,7 +444,7 @@ def _predictions_section(wh, known: set[str], energy: pd.DataFrame | None, apex:
     if info["present"] and energy is not None and not energy.empty:
         pred = pred.copy()
         if pred["calibrated_joules"].isna().all():
-            pred, note = _calibrate_here(pred, energy)
+            pred, note = _calibrate_here(wh, pred)
             info["calibration_note"] = note
         else:
             info["calibration_note"] = "Calibration offsets as stored with the predictions."
@@ -504,13 +504,13 @@ def _any_sweep(wh, known: set[str]) -> pd.DataFrame | None:
     return df
 
 
-def _calibrate_here(pred: pd.DataFrame, energy: pd.DataFrame) -> tuple[pd.DataFrame, str]:
+def _calibrate_here(wh, pred: pd.DataFrame) -> tuple[pd.DataFrame, str]:
     from hopstudy.sim.sweep import apply_calibration, calibration_offsets
+    from hopstudy.store import sim_sql
 
-    ce = energy[energy["controller"] == "CE"]
-    if ce.empty:
+    means = sim_sql.measured_ce_means(wh)
+    if not means:
         return pred, "No measured CE experiments yet: no calibration possible."
-    means = ce.groupby("extension_stiffness_n_per_m")["mean_joules_per_jump"].mean().to_dict()
     try:
         offsets = calibration_offsets(pred, means)
     except HopstudyError as exc:

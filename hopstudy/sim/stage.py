@@ -28,17 +28,14 @@ def predict_study(
     """Simulate the protocol's conditions (and optionally the Figure 2 grid), store them, and calibrate
     against the measured CE means (paper 2.3.1) when measurements exist."""
     from hopstudy.protocol import load_protocol
-    from hopstudy.store import Warehouse, plan_sql, sim_sql
+    from hopstudy.store import Warehouse, plan_sql
 
     protocol = load_protocol(protocol_path)
     with Warehouse.open(warehouse) as wh:
         plan_sql.save_protocol(wh, protocol, str(protocol_path))
         pred = predict_protocol(protocol, wh, mode=mode, progress=progress, dask_address=dask_address)
         run_id = str(pred["run_id"].iloc[0])
-        measured = sim_sql.measured_ce_means(wh)
-        offsets = calibration_offsets(pred, measured) if measured else {}
-        if offsets:
-            sim_sql.save_calibration(wh, run_id, offsets)
+        offsets = calibrate_run(wh, pred)
         fig2 = sweep_file("figure2", None, wh, mode, dask_address, progress=progress) if figure2 else None
     ok = pred[pred["status"] == "ok"]
     lines = [f"predictions {run_id}: {len(pred)} conditions, {len(ok)} ok ({mode} mode)"]
@@ -59,6 +56,19 @@ def predict_study(
     return PredictionRun(run_id, pred, offsets, fig2.run_id if fig2 else None, "\n".join(lines))
 
 
+def calibrate_run(wh, pred: pd.DataFrame) -> dict[float, float]:
+    """Paper 2.3.1: store per-stiffness offsets making the run's simulated CE match the measured CE
+    means; no measurements yet, no offsets (an empty dict)."""
+    from hopstudy.store import sim_sql
+
+    measured = sim_sql.measured_ce_means(wh)
+    if not measured:
+        return {}
+    offsets = calibration_offsets(pred, measured)
+    sim_sql.save_calibration(wh, str(pred["run_id"].iloc[0]), offsets)
+    return offsets
+
+
 def trajectory_file(grid, row: int, out_path, mode: str = "paper") -> Path:
     """Write the trajectory of grid row `row` (1 = first point) to a CSV."""
     table, _ = resolve_grid(grid)
@@ -74,4 +84,4 @@ def trajectory_file(grid, row: int, out_path, mode: str = "paper") -> Path:
     return out
 
 
-__all__ = ["PredictionRun", "predict_study", "sweep_file", "trajectory_file"]
+__all__ = ["PredictionRun", "calibrate_run", "predict_study", "sweep_file", "trajectory_file"]

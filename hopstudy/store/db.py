@@ -125,12 +125,23 @@ class Warehouse:
         self._depth = 0
         self.con.execute("COMMIT")
 
+    def has_relation(self, name: str) -> bool:
+        """Whether a table or view of this name exists (an older warehouse opened read-only may lack one)."""
+        return bool(self.con.execute(
+            "SELECT count(*) FROM information_schema.tables WHERE table_name = ?", [name]).fetchone()[0])
+
+    @contextmanager
+    def registered(self, name: str, data) -> Iterator[duckdb.DuckDBPyConnection]:
+        """A DataFrame or Arrow table visible to SQL as `name` for the block (bulk inserts, no row loops)."""
+        self.con.register(name, data)
+        try:
+            yield self.con
+        finally:
+            self.con.unregister(name)
+
     def schema_version(self) -> int:
         """Highest applied migration version (0 for an empty file)."""
-        exists = self.con.execute(
-            "SELECT count(*) FROM information_schema.tables WHERE table_name = 'schema_migrations'"
-        ).fetchone()[0]
-        if not exists:
+        if not self.has_relation("schema_migrations"):
             return 0
         return int(self.con.execute("SELECT coalesce(max(version), 0) FROM schema_migrations").fetchone()[0])
 

@@ -96,11 +96,8 @@ def insert_damaged(wh: Warehouse, sha256: str, line_no: np.ndarray, reason: list
         "reason": pa.array(list(reason), pa.string()),
         "excerpt": pa.array(list(excerpt), pa.string()),
     })
-    wh.con.register("_damaged", table)
-    try:
-        wh.con.execute("INSERT INTO damaged_lines SELECT ?, line_no, reason, excerpt FROM _damaged", [sha256])
-    finally:
-        wh.con.unregister("_damaged")
+    with wh.registered("_damaged", table) as con:
+        con.execute("INSERT INTO damaged_lines SELECT ?, line_no, reason, excerpt FROM _damaged", [sha256])
 
 
 def pot_stored(wh: Warehouse, sha256: str) -> bool:
@@ -159,18 +156,14 @@ def insert_pot_log(wh: Warehouse, sha256: str, path: str, pot: PotLog) -> None:
          h.has_mode, pot.n_samples, pot.n_segments, pot.n_dropped_packets, pot.lines_total,
          pot.lines_damaged, h.header_lines],
     )
-    for name, table in (("_pot_samples", samples), ("_pot_segments", segments), ("_pot_gaps", gaps)):
-        con.register(name, table)
-    try:
+    with wh.registered("_pot_samples", samples), wh.registered("_pot_segments", segments), \
+            wh.registered("_pot_gaps", gaps):
         con.execute("INSERT INTO pot_sample_rows SELECT ?, segment, seq, t_ms, counts, mode, line_no"
                     " FROM _pot_samples", [sha256])
         con.execute("INSERT INTO pot_segments SELECT ?, segment, offset_s, first_line_no, n_samples"
                     " FROM _pot_segments", [sha256])
         con.execute("INSERT INTO pot_gaps SELECT ?, segment, t_before_s, t_after_s, missing_packets, damaged_lines"
                     " FROM _pot_gaps", [sha256])
-    finally:
-        for name in ("_pot_samples", "_pot_segments", "_pot_gaps"):
-            con.unregister(name)
 
 
 def current_pot_log(wh: Warehouse, path: str) -> dict | None:
@@ -209,15 +202,12 @@ def insert_charger_records(wh: Warehouse, sha256: str, records: pd.DataFrame) ->
         return
     table = pa.Table.from_pandas(records[_CHARGER_RECORD_SCHEMA.names], schema=_CHARGER_RECORD_SCHEMA,
                                  preserve_index=False)
-    wh.con.register("_charger_records", table)
-    try:
-        wh.con.execute(
+    with wh.registered("_charger_records", table) as con:
+        con.execute(
             f"INSERT INTO charger_records ({', '.join(['source_sha256'] + _CHARGER_RECORD_SCHEMA.names)})"
             f" SELECT ?, {', '.join(_CHARGER_RECORD_SCHEMA.names)} FROM _charger_records",
             [sha256],
         )
-    finally:
-        wh.con.unregister("_charger_records")
 
 
 def insert_passive(wh: Warehouse, sha256: str, path: str, fit: dict, points: pd.DataFrame) -> int:
@@ -229,15 +219,12 @@ def insert_passive(wh: Warehouse, sha256: str, path: str, fit: dict, points: pd.
         [sha256, path] + [fit[c] for c in cols],
     ).fetchone()[0])
     frame = points[["line_no", "date", "duration_min", "charged_mah", "charger_path", "charger_sha256", "notes"]]
-    wh.con.register("_points", frame)
-    try:
-        wh.con.execute(
+    with wh.registered("_points", frame) as con:
+        con.execute(
             "INSERT INTO passive_calibrations SELECT ?, line_no, CAST(date AS DATE), duration_min, charged_mah,"
             " charger_path, charger_sha256, notes, 'current' FROM _points",
             [sha256],
         )
-    finally:
-        wh.con.unregister("_points")
     return fit_id
 
 
@@ -251,15 +238,12 @@ _EXPERIMENT_COLS = [
 
 def insert_experiments(wh: Warehouse, sha256: str, rows: pd.DataFrame) -> None:
     frame = rows[_EXPERIMENT_COLS].copy()
-    wh.con.register("_experiments", frame)
-    try:
-        wh.con.execute(
+    with wh.registered("_experiments", frame) as con:
+        con.execute(
             f"INSERT INTO experiments_raw (source_sha256, {', '.join(_EXPERIMENT_COLS)})"
             f" SELECT ?, {', '.join(_EXPERIMENT_COLS)} FROM _experiments",
             [sha256],
         )
-    finally:
-        wh.con.unregister("_experiments")
 
 
 _OTHER_SHEETS = ("WITH sheets AS (SELECT sha256, min(path) AS path FROM raw_files"

@@ -19,12 +19,6 @@ _DETECTION_COLUMNS = (
 )
 
 
-def _has_table(wh: Warehouse, name: str) -> bool:
-    return bool(wh.con.execute(
-        "SELECT count(*) FROM information_schema.tables WHERE table_name = ?", [name]
-    ).fetchone()[0])
-
-
 def _has_column(wh: Warehouse, table: str, column: str) -> bool:
     return bool(wh.con.execute(
         "SELECT count(*) FROM information_schema.columns WHERE table_name = ? AND column_name = ?",
@@ -33,7 +27,7 @@ def _has_column(wh: Warehouse, table: str, column: str) -> bool:
 
 
 def has_pot_tables(wh: Warehouse) -> bool:
-    return all(_has_table(wh, t) for t in ("raw_files", "pot_logs", "pot_samples", "pot_gaps"))
+    return all(wh.has_relation(t) for t in ("raw_files", "pot_logs", "pot_samples", "pot_gaps"))
 
 
 def current_pot_logs(wh: Warehouse) -> pd.DataFrame:
@@ -86,7 +80,7 @@ def pot_gaps(wh: Warehouse, source_sha256: str) -> dict[str, np.ndarray]:
 
 def experiment_protocol_ids(wh: Warehouse) -> dict[str, str]:
     """experiment_id -> protocol_id, from the experiment sheets when they are ingested."""
-    if not (_has_table(wh, "experiments_raw") and _has_column(wh, "experiments_raw", "protocol_id")):
+    if not (wh.has_relation("experiments_raw") and _has_column(wh, "experiments_raw", "protocol_id")):
         return {}
     rows = wh.con.execute(
         "SELECT experiment_id, any_value(protocol_id) FROM experiments_raw WHERE protocol_id IS NOT NULL"
@@ -116,16 +110,15 @@ def replace_detections(wh: Warehouse, source_sha256: str, detections: pd.DataFra
     with wh.transaction() as con:
         con.execute("DELETE FROM jump_detections WHERE source_sha256 = ?", [source_sha256]).fetchall()
         if len(frame):
-            con.register("new_detections", frame)
-            con.execute(
-                f"INSERT INTO jump_detections ({', '.join(_DETECTION_COLUMNS)})"
-                f" SELECT {', '.join(_DETECTION_COLUMNS)} FROM new_detections"
-            ).fetchall()
-            con.unregister("new_detections")
+            with wh.registered("new_detections", frame):
+                con.execute(
+                    f"INSERT INTO jump_detections ({', '.join(_DETECTION_COLUMNS)})"
+                    f" SELECT {', '.join(_DETECTION_COLUMNS)} FROM new_detections"
+                ).fetchall()
 
 
 def _require_jumps(wh: Warehouse) -> None:
-    if not _has_table(wh, "jumps"):
+    if not wh.has_relation("jumps"):
         raise HopstudyError(f"{wh.path}: no jumps in this warehouse yet (run `hopstudy jumps`)")
 
 

@@ -52,9 +52,8 @@ def save_plan(wh: Warehouse, plan_row: dict, slots: pd.DataFrame) -> bool:
                                    "min_per_condition", "plan_sha256")],
         )
         frame = slots[["plan_id", "experiment_id", "day", "slot", "condition_id", "seed", "day_order", "block"]]
-        con.register("new_slots", frame)
-        con.execute("INSERT INTO plan_slots SELECT * FROM new_slots")
-        con.unregister("new_slots")
+        with wh.registered("new_slots", frame):
+            con.execute("INSERT INTO plan_slots SELECT * FROM new_slots")
     return True
 
 
@@ -73,17 +72,12 @@ def plan_slots(wh: Warehouse, plan_id: str | None = None) -> pd.DataFrame:
     )
 
 
-def _relation_exists(wh: Warehouse, name: str) -> bool:
-    return bool(wh.con.execute(
-        "SELECT count(*) FROM information_schema.tables WHERE table_name = ?", [name]).fetchone()[0])
-
-
 def ran_counts(wh: Warehouse, plan_id: str, before_day: int) -> dict[str, int]:
     """Experiments per condition that ran on the plan's days before `before_day`.
 
     Uses the ingested experiments where there are any; otherwise assumes the planned slots ran.
     """
-    if _relation_exists(wh, "experiments"):
+    if wh.has_relation("experiments"):
         rows = wh.con.execute(
             "SELECT e.condition_id, count(*) FROM experiments e JOIN plan_slots s"
             " ON s.plan_id = ? AND s.experiment_id = e.experiment_id WHERE s.day < ? AND e.status <> 'stale'"

@@ -64,12 +64,9 @@ def save_predictions(wh, df: pd.DataFrame, run_id: str, sweep_name: str, mode: s
         exists = con.execute("SELECT count(*) FROM predictions WHERE run_id = ?", [run_id]).fetchall()[0][0]
         if exists:
             raise HopstudyError(f"predictions: run {run_id} is already stored")
-        con.register("_hopstudy_predictions", frame)
-        try:
+        with wh.registered("_hopstudy_predictions", frame):
             con.execute(f"INSERT INTO predictions ({columns}) "
                         f"SELECT {columns} FROM _hopstudy_predictions ORDER BY point_index")
-        finally:
-            con.unregister("_hopstudy_predictions")
     return len(frame)
 
 
@@ -113,14 +110,15 @@ def save_calibration(wh, run_id: str, offsets: dict[float, float]) -> int:
 
 
 def measured_ce_means(wh) -> dict[float, float]:
-    """Mean measured joules per jump of usable CE experiments, by extension stiffness (empty if none)."""
-    exists = wh.con.execute(
-        "SELECT count(*) FROM information_schema.tables WHERE table_name = 'experiments'").fetchone()[0]
-    if not exists:
+    """Measured CE joules per jump by extension stiffness: the mean over feet of each CE condition's mean
+    over its usable experiments (like the simulated side of the calibration); empty if none."""
+    if not wh.has_relation("experiments"):
         return {}
     rows = wh.con.execute(
-        "SELECT c.extension_stiffness_n_per_m, avg(e.joules_per_jump) FROM experiments e"
-        " JOIN conditions c USING (condition_id)"
-        " WHERE c.controller = 'CE' AND e.status = 'ok' AND e.joules_per_jump IS NOT NULL GROUP BY 1"
+        "SELECT k, avg(condition_mean) FROM ("
+        " SELECT c.extension_stiffness_n_per_m AS k, c.condition_id, avg(e.joules_per_jump) AS condition_mean"
+        " FROM experiments e JOIN conditions c USING (condition_id)"
+        " WHERE c.controller = 'CE' AND e.status = 'ok' AND e.joules_per_jump IS NOT NULL GROUP BY 1, 2)"
+        " GROUP BY 1"
     ).fetchall()
     return {float(k): float(v) for k, v in rows}

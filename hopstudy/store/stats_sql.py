@@ -44,7 +44,7 @@ def relation_columns(wh: Warehouse, name: str) -> list[str]:
 
 
 def relation_exists(wh: Warehouse, name: str) -> bool:
-    return bool(relation_columns(wh, name))
+    return wh.has_relation(name)
 
 
 def input_hash(wh: Warehouse) -> str:
@@ -171,9 +171,8 @@ def write_analysis(wh: Warehouse, run: dict, tables: dict[str, pd.DataFrame]) ->
             frame = tables.get(name)
             if frame is None or frame.empty:
                 continue
-            con.register("analysis_rows", frame)
-            con.execute(f"INSERT INTO {name} BY NAME SELECT * FROM analysis_rows")
-            con.unregister("analysis_rows")
+            with wh.registered("analysis_rows", frame):
+                con.execute(f"INSERT INTO {name} BY NAME SELECT * FROM analysis_rows")
 
 
 def last_analysis_run(wh: Warehouse) -> dict | None:

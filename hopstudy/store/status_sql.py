@@ -7,11 +7,6 @@ import math
 from hopstudy.store.db import Warehouse
 
 
-def _exists(wh: Warehouse, name: str) -> bool:
-    return bool(wh.con.execute(
-        "SELECT count(*) FROM information_schema.tables WHERE table_name = ?", [name]).fetchone()[0])
-
-
 def _one(wh: Warehouse, sql: str) -> dict:
     cur = wh.con.execute(sql)
     names = [d[0] for d in cur.description]
@@ -29,7 +24,7 @@ def status_counts(wh: Warehouse) -> dict[str, dict]:
                 LIMIT 1)) AS planned_experiments,
                (SELECT count(DISTINCT day) FROM plan_slots WHERE plan_id = (SELECT plan_id FROM plans
                 ORDER BY created_at DESC LIMIT 1)) AS planned_days""")
-    if _exists(wh, "raw_files"):
+    if wh.has_relation("raw_files"):
         out["raw_files"] = _one(wh, """
             SELECT count(*) FILTER (WHERE status = 'current') AS current_files,
                    count(*) FILTER (WHERE status = 'superseded') AS superseded_versions,
@@ -41,10 +36,10 @@ def status_counts(wh: Warehouse) -> dict[str, dict]:
                    coalesce(sum(lines_damaged) FILTER (WHERE status = 'current'), 0) AS lines_damaged,
                    count(*) FILTER (WHERE status = 'current' AND lines_damaged > 0) AS files_with_damage
             FROM raw_files""")
-    if _exists(wh, "charger_records"):
+    if wh.has_relation("charger_records"):
         out["raw_files"]["charger_records"] = _one(
             wh, "SELECT count(*) AS n FROM charger_records WHERE status = 'current'")["n"]
-    if _exists(wh, "experiments"):
+    if wh.has_relation("experiments"):
         out["experiments"] = _one(wh, """
             SELECT count(*) FILTER (WHERE status <> 'stale') AS run,
                    count(*) FILTER (WHERE status = 'ok') AS usable,
@@ -58,7 +53,7 @@ def status_counts(wh: Warehouse) -> dict[str, dict]:
                 WHERE s.plan_id = '{out["plan"]["latest_plan"]}'
                   AND NOT EXISTS (SELECT 1 FROM experiments e WHERE e.experiment_id = s.experiment_id
                                   AND e.status <> 'stale')"""))
-    if _exists(wh, "jumps"):
+    if wh.has_relation("jumps"):
         out["jumps"] = _one(wh, """
             SELECT count(*) AS detected,
                    count(*) FILTER (WHERE auto_flags <> '') AS flagged,
@@ -66,9 +61,9 @@ def status_counts(wh: Warehouse) -> dict[str, dict]:
                    count(*) FILTER (WHERE decision = 'accepted') AS accepted,
                    count(*) FILTER (WHERE decision = 'rejected') AS rejected
             FROM jumps""")
-        if _exists(wh, "jump_detections"):
+        if wh.has_relation("jump_detections"):
             out["jumps"].update(_one(wh, "SELECT count(*) FILTER (WHERE stale) AS stale_detections FROM jump_detections"))
-    if _exists(wh, "predictions"):
+    if wh.has_relation("predictions"):
         out["predictions"] = _one(wh, """
             SELECT count(DISTINCT run_id) AS runs, count(*) AS points,
                    count(*) FILTER (WHERE status <> 'ok') AS failed_points,
