@@ -8,13 +8,14 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED = (ROOT.parent / "shared").resolve()
+FIXTURES = ROOT / "tests" / "fixtures"
 PROTOCOL_PATH = ROOT / "protocols" / "roberts-koditschek-2021.toml"
 
 
-def shared_path(*parts: str) -> Path:
-    """A file under ../shared (fixtures, spec); CI lays shared/ beside the clone."""
-    return SHARED.joinpath(*parts)
+def fixture_path(*parts: str) -> Path:
+    """A test input shipped under tests/fixtures/: real charger logs (with their sources) and the NIST
+    StRD one-way ANOVA datasets."""
+    return FIXTURES.joinpath(*parts).resolve()
 
 
 @pytest.fixture

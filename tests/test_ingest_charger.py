@@ -6,7 +6,7 @@ import re
 
 import numpy as np
 import pytest
-from conftest import shared_path
+from conftest import fixture_path
 
 from hopstudy.errors import HopstudyError
 from hopstudy.ingest.detect import detect_kind
@@ -15,7 +15,7 @@ from hopstudy.ingest.logview_csv import read_logview_csv
 from hopstudy.ingest.stage import parse_charger
 from hopstudy.synth.charger import write_icharger, write_logview_csv
 
-REAL = shared_path("fixtures", "charger", "real")
+REAL = fixture_path("charger", "real")
 
 
 def sources_table() -> list[tuple[str, float | None]]:

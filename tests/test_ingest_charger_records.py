@@ -6,13 +6,13 @@ from __future__ import annotations
 import shutil
 
 import pytest
-from conftest import shared_path
+from conftest import fixture_path
 
 from hopstudy.ingest.stage import ingest_paths
 from hopstudy.store import Warehouse
 from tests.test_ingest_charger import sources_table
 
-REAL = shared_path("fixtures", "charger", "real").resolve()
+REAL = fixture_path("charger", "real").resolve()
 NAMES = [name for name, _ in sources_table()]
 
 # The spec's rule over the stored records: the capacity at the end of the last charge phase minus

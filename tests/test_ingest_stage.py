@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import ROOT, run_cli, shared_path
+from conftest import ROOT, fixture_path, run_cli
 
 from hopstudy.errors import HopstudyError, WarehouseBusy
 from hopstudy.ingest.stage import ingest_paths, plan_vs_actual
@@ -193,7 +193,7 @@ def test_bad_input_is_one_line_error_naming_file_line_reason_and_writes_nothing(
 def test_discharge_only_log_is_refused_for_an_experiments_charge_naming_the_file(wh, tmp_path, protocol):
     small_plan(wh, protocol)
     name = "code-lever__LiPo[Storage_965_CH2].txt"
-    shutil.copy(shared_path("fixtures", "charger", "real", name), tmp_path / name)
+    shutil.copy(fixture_path("charger", "real", name), tmp_path / name)
     sheet = write_sheet(tmp_path / "sheet.csv", [row("D01-E01", mah="", charger_log=name)])
     with pytest.raises(HopstudyError, match=r"Storage_965_CH2\].txt: charger log has no charge phase"):
         ingest_paths(wh, [sheet])
@@ -297,7 +297,7 @@ def test_cli_ingests_and_reports_errors_in_one_line(tmp_path, protocol):
 def test_real_charge_log_far_from_storage_voltage_is_flagged_not_excluded(wh, tmp_path, protocol):
     small_plan(wh, protocol)
     name = "dataexplorer__406Duo_4S_1500_A[Charge_0_CH1].txt"
-    shutil.copy(shared_path("fixtures", "charger", "real", name), tmp_path / name)
+    shutil.copy(fixture_path("charger", "real", name), tmp_path / name)
     sheet = write_sheet(tmp_path / "sheet.csv", [row("D01-E01", mah="", charger_log=name), row("D01-E02", mah=40)])
     rep = ingest_paths(wh, [sheet, passive_csv(tmp_path / "passive.csv")])
     expected = f"{(tmp_path / name).resolve()}: charge ended at 16.763 V, far from the 15.4 V storage voltage"

@@ -19,12 +19,12 @@ from fractions import Fraction
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import shared_path
+from conftest import fixture_path
 from scipy import stats
 
 from hopstudy.stats import anova_oneway
 
-NIST = shared_path("fixtures", "nist_anova")
+NIST = fixture_path("nist_anova")
 DATASETS = sorted(p.stem for p in NIST.glob("*.json"))
 U = 2.0**-53
 # correct significant digits of F that must be reached (statistics.md: scipy reaches 13 on SiRstv,
