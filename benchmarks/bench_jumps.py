@@ -90,9 +90,9 @@ def main() -> None:
 
         wh = Warehouse.open(Path(tmp) / "wh.duckdb")
         ingest_paths(wh, paths, kind="pot")
-        segment_all(wh)
+        segment_all(wh, everything=True)
         t0 = time.perf_counter()
-        report = segment_all(wh)
+        report = segment_all(wh, everything=True)
         stage_s = time.perf_counter() - t0
         wh.close()
 

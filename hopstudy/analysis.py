@@ -249,12 +249,13 @@ def _load(wh: Warehouse, protocol: Protocol) -> _Data:
     exps["joules_per_jump"] = pd.to_numeric(exps["joules_per_jump"], errors="coerce")
     ok = (exps["status"] == "ok") & np.isfinite(exps["joules_per_jump"].to_numpy(dtype=float, na_value=np.nan))
     used = exps[ok].reset_index(drop=True)
-    live_ids = exps.loc[exps["status"] != "stale", "experiment_id"].astype(str).tolist()
     has_jumps = stats_sql.relation_exists(wh, "jumps")
-    jumps = stats_sql.load_jumps(wh, live_ids)
-    status = exps.drop_duplicates("experiment_id", keep="last").set_index("experiment_id")
-    jumps = jumps.assign(condition_id=jumps["experiment_id"].map(status["condition_id"]),
-                         experiment_status=jumps["experiment_id"].map(status["status"]))
+    jumps = stats_sql.load_jumps(wh, exps["experiment_id"].astype(str).unique().tolist())
+    # An experiment's jumps count when one of its current runs is usable (a repeated run has one pot log).
+    by_id = exps.assign(usable=exps["status"] == "ok").groupby("experiment_id", sort=True).agg(
+        condition_id=("condition_id", "first"), usable=("usable", "any"))
+    jumps = jumps.assign(condition_id=jumps["experiment_id"].map(by_id["condition_id"]),
+                         experiment_status=jumps["experiment_id"].map(by_id["usable"]).map({True: "ok", False: "excluded"}))
     jumps["apex_m"] = pd.to_numeric(jumps["apex_m"], errors="coerce")
     accepted = jumps[(jumps["decision"] == "accepted") & (jumps["experiment_status"] == "ok")
                      & jumps["apex_m"].notna()].reset_index(drop=True)
@@ -544,7 +545,7 @@ def _several_starts(data: _Data, plan: _Plan) -> pd.DataFrame:
 
 def _jump_counts(data: _Data) -> pd.DataFrame:
     """Per condition: detected, accepted, rejected and pending jumps (paper: 185-272 accepted)."""
-    live = data.experiments[data.experiments["status"] != "stale"]
+    live = data.experiments
     j = data.jumps
     tally = pd.crosstab(j["condition_id"], j["decision"]) if len(j) else pd.DataFrame()
     used = j[(j["decision"] == "accepted") & (j["experiment_status"] == "ok")].groupby("condition_id").size()

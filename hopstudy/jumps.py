@@ -466,6 +466,8 @@ class JumpsReport:
     seconds: float
     samples_per_s: float
     experiments: pd.DataFrame = field(compare=False, repr=False)
+    back_to_pending: tuple[str, ...] = ()
+    n_kept: int = 0
 
 
 def _expected_for(wh, protocol) -> Callable[[str], tuple[int, float]]:
@@ -493,9 +495,21 @@ def _expected_for(wh, protocol) -> Callable[[str], tuple[int, float]]:
     return lambda e: lookup(by_experiment.get(e))
 
 
-def segment_all(wh, protocol=None, settings: Settings = Settings()) -> JumpsReport:
-    """Segment every current pot log in the warehouse and store its jumps (`jump_detections`, seen
-    through the `jumps` view); detections of superseded pot logs are marked stale."""
+def _segmentation_key(expected: int | None, mark_m: float, settings: Settings) -> str:
+    """What a log's detections depend on besides its bytes."""
+    import hashlib
+
+    import hopstudy
+
+    text = f"{expected}|{mark_m!r}|{settings!r}|{hopstudy.__version__}"
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def segment_all(wh, protocol=None, settings: Settings = Settings(), everything: bool = False) -> JumpsReport:
+    """Segment the current pot logs in the warehouse and store their jumps (`jump_detections`, seen
+    through the `jumps` view); detections of superseded pot logs are marked stale. A log already
+    segmented from the same bytes with the same expected count, start mark, thresholds and hopstudy
+    version keeps its detections (the result would be identical) unless `everything` is set."""
     import time
 
     from hopstudy.errors import HopstudyError
@@ -513,12 +527,23 @@ def segment_all(wh, protocol=None, settings: Settings = Settings()) -> JumpsRepo
     if len(missing):
         raise HopstudyError(f"{missing.iloc[0].path}: pot log has no experiment id (header or --experiment)")
     expected_for = _expected_for(wh, protocol)
+    decided_before = jumps_sql.decided_jump_ids(wh)
     n_stale = jumps_sql.mark_stale_detections(wh, list(logs.source_sha256))
+    done = {} if everything else jumps_sql.segmentation_keys(wh)
     per_experiment, n_samples, n_jumps, n_flagged, seg_seconds = [], 0, 0, 0, 0.0
+    n_kept = 0
     for row in logs.itertuples(index=False):
+        expected, mark_m = expected_for(row.experiment_id)
+        key = _segmentation_key(expected, mark_m, settings)
+        if done.get(row.source_sha256) == key:
+            kept = jumps_sql.detection_counts(wh, row.source_sha256)
+            per_experiment.append((row.experiment_id, row.path, kept[0], kept[1], expected))
+            n_jumps += kept[0]
+            n_flagged += kept[1]
+            n_kept += 1
+            continue
         trace = jumps_sql.pot_trace(wh, row.source_sha256)
         gaps = jumps_sql.pot_gaps(wh, row.source_sha256)
-        expected, mark_m = expected_for(row.experiment_id)
         t_s, com = trace["t_s"], trace["com_m"]
         com_offset = jumps_sql.com_offset_m(wh, row.source_sha256)
         t0 = time.perf_counter()
@@ -542,6 +567,7 @@ def segment_all(wh, protocol=None, settings: Settings = Settings()) -> JumpsRepo
         frame["source_sha256"] = row.source_sha256
         frame["jump_id"] = [f"{row.experiment_id}/{i}" for i in frame.jump_index]
         frame["expected_jumps"] = expected
+        frame["segmentation_key"] = key
         frame["note"] = [_note(tuple(f.split(",")) if f else (), a) for f, a in zip(frame.auto_flags, frame.apex_m)]
         jumps_sql.replace_detections(wh, row.source_sha256, frame)
         per_experiment.append((row.experiment_id, row.path, result.n_jumps, result.n_flagged, expected))
@@ -549,12 +575,19 @@ def segment_all(wh, protocol=None, settings: Settings = Settings()) -> JumpsRepo
         n_jumps += result.n_jumps
         n_flagged += result.n_flagged
     seconds = time.perf_counter() - started
+    back = tuple(sorted(decided_before - jumps_sql.decided_jump_ids(wh), key=_jump_order))
     return JumpsReport(
         n_logs=len(logs), n_samples=n_samples, n_jumps=n_jumps, n_flagged=n_flagged, n_stale_marked=n_stale,
         seconds=seconds, samples_per_s=n_samples / seg_seconds if seg_seconds > 0 else float("nan"),
         experiments=pd.DataFrame(per_experiment, columns=["experiment_id", "path", "jumps", "flagged",
                                                           "expected_jumps"]),
+        back_to_pending=back, n_kept=n_kept,
     )
+
+
+def _jump_order(jump_id: str) -> tuple[str, int]:
+    exp, _, index = jump_id.rpartition("/")
+    return exp, int(index) if index.isdigit() else 0
 
 
 def flight_parabola(t_s: np.ndarray, com_m: np.ndarray, t_liftoff_s: float, t_catch_s: float,

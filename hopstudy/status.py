@@ -24,7 +24,9 @@ class StudyStatus:
         if "experiments" in s:
             e = s["experiments"]
             out.append(f"experiments: {e['run']} run, {e['usable']} usable, {e['excluded']} excluded,"
-                       f" {e.get('missing', 0)} planned but missing, {e['unplanned']} unplanned, {e['stale']} stale")
+                       f" {e.get('missing', 0)} planned but missing, {e['unplanned']} unplanned;"
+                       f" history: {e.get('superseded_versions', 0)} superseded version(s) of"
+                       f" {e.get('corrected_experiments', 0)} corrected experiment(s)")
         if "raw_files" in s:
             r = s["raw_files"]
             out.append(f"raw files: {r['current_files']} current ({r['sheets']} sheets, {r['charger_logs']} charger,"
@@ -34,7 +36,9 @@ class StudyStatus:
         if "jumps" in s:
             j = s["jumps"]
             out.append(f"jumps: {j['detected']} detected, {j['flagged']} flagged; {j['pending_review']} pending review,"
-                       f" {j['accepted']} accepted, {j['rejected']} rejected; {j.get('stale_detections', 0)} stale")
+                       f" {j['accepted']} accepted, {j['rejected']} rejected;"
+                       f" {j.get('unsegmented_pot_logs', 0)} current pot log(s) without detections (run `hopstudy"
+                       f" jumps`); history: {j.get('stale_detections', 0)} detections of superseded pot logs")
         if "predictions" in s:
             q = s["predictions"]
             out.append(f"predictions: {q['runs']} runs, {q['points']} points ({q['failed_points']} failed,"

@@ -114,7 +114,7 @@ def test_generated_study_ingests_to_exact_truth_and_every_damaged_line_is_counte
         assert {f.outcome for f in again.files} == {"unchanged"} and counts(wh) == before
 
 
-def test_changed_bytes_are_a_new_version_and_old_rows_stay_stale(wh, tmp_path, protocol):
+def test_changed_bytes_are_a_new_version_and_old_rows_stay_as_history(wh, tmp_path, protocol):
     small_plan(wh, protocol)
     sheet = write_sheet(tmp_path / "sheet.csv", [row("D01-E01"), row("D01-E02")])
     passive = passive_csv(tmp_path / "passive.csv")
@@ -125,9 +125,16 @@ def test_changed_bytes_are_a_new_version_and_old_rows_stay_stale(wh, tmp_path, p
     versions = wh.query_df("SELECT version, status FROM raw_files WHERE kind = 'sheet' ORDER BY version")
     assert versions.to_dict("list") == {"version": [1, 2], "status": ["superseded", "current"]}
     exps = wh.query_df("SELECT experiment_id, status, charged_mah, joules_per_jump FROM experiments"
-                       " ORDER BY status, experiment_id")
-    assert list(exps["status"]) == ["ok"] * 3 + ["stale"] * 2
-    assert exps["joules_per_jump"].iloc[3:].isna().all() and exps["charged_mah"].iloc[0] == 111
+                       " ORDER BY experiment_id")
+    assert list(exps["experiment_id"]) == ["D01-E01", "D01-E02", "D01-E03"]
+    assert list(exps["status"]) == ["ok"] * 3 and exps["charged_mah"].iloc[0] == 111
+    history = wh.query_df("SELECT experiment_id, version, status, charged_mah, superseded_at FROM experiment_versions"
+                          " ORDER BY experiment_id, version")
+    assert history[["experiment_id", "version", "status"]].values.tolist() == [
+        ["D01-E01", 1, "superseded"], ["D01-E01", 2, "current"], ["D01-E02", 1, "current"], ["D01-E03", 1, "current"]]
+    assert history["charged_mah"].iloc[0] != 111 and history["superseded_at"].iloc[0] is not pd.NaT
+    assert any(c.startswith("D01-E01: charge mAh") and "-> 111" in c for c in rep.changes)
+    assert any(c.startswith("1 experiment run(s) added: D01-E03") for c in rep.changes)
     pot = tmp_path / "p.pot"
     write_pot_log(pot, "D01-E01", apex_com_m=parametric_apex_com_m(1, 1), seed=1, duration_s=9.0)
     ingest_paths(wh, [pot])

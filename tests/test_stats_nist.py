@@ -7,7 +7,8 @@ Two checks per dataset:
    float64. A value of magnitude |x| is perturbed by up to u*|x| (u = 2^-53); against a residual SD
    s that is a relative change of u*|x|/s in each deviation, at most ~2x that in a sum of squares and
    ~4x in F, a ratio of two such sums. The bound asserted is 4*u*max|x|/s (+ a few ulps), and the
-   digits reached must be at least those scipy.stats.f_oneway reaches.
+   correct significant digits of F must reach the bound stated per dataset below (certified values
+   only: never another library's current rounding, which moves between releases).
 """
 
 from __future__ import annotations
@@ -27,8 +28,9 @@ from hopstudy.stats import anova_oneway
 NIST = fixture_path("nist_anova")
 DATASETS = sorted(p.stem for p in NIST.glob("*.json"))
 U = 2.0**-53
-# correct significant digits of F that must be reached (statistics.md: scipy reaches 13 on SiRstv,
-# ~10 on AtmWtAg and SmLs04-06, ~4 on SmLs07-09; SmLs01-03 have short exact inputs).
+# Correct significant digits of F against NIST's certified value, per dataset. They follow from the
+# bound above: SiRstv and SmLs01-03 (short inputs, exact in float64 or nearly) reach 13-14; AtmWtAg and
+# SmLs04-06 (values ~1e6 times their residual SD) about 10; SmLs07-09 (~1e12 times) about 4.
 MIN_DIGITS = {"SiRstv": 13, "AtmWtAg": 10, "SmLs01": 14, "SmLs02": 14, "SmLs03": 14, "SmLs04": 10,
               "SmLs05": 10, "SmLs06": 10, "SmLs07": 4, "SmLs08": 4, "SmLs09": 4}
 
@@ -81,7 +83,5 @@ def test_nist_dataset(name: str):
     err = _rel(res.statistic, cert["F"])
     digits = 16.0 if err == 0 else -math.log10(err)
     assert digits >= MIN_DIGITS[name], digits
-    scipy_err = _rel(stats.f_oneway(*groups).statistic, cert["F"])
-    assert err <= scipy_err + 8 * U  # as good as scipy, up to the last few bits
     assert res.pvalue == pytest.approx(stats.f.sf(cert["F"], cert["df_between"], cert["df_within"]),
                                        rel=max(1e-9, 1e3 * bound), abs=1e-300)

@@ -39,6 +39,8 @@ def ingest(
     for f in report.files:
         damage = f", {f.lines_damaged} damaged line(s)" if f.lines_damaged else ""
         out.print(f"{f.outcome:11s} {f.kind:7s} v{f.version} {f.path} ({f.lines_total} lines{damage})", markup=False)
+    for c in report.changes:
+        out.print(f"changed: {c}", markup=False)
     for w in report.warnings:
         out.print(f"warning: {w}", markup=False)
     if report.missing_planned:

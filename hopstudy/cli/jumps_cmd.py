@@ -25,9 +25,13 @@ def jumps(
     protocol: Annotated[
         Path | None, typer.Option("--protocol", help="Protocol file (default: each experiment's stored protocol).")
     ] = None,
+    everything: Annotated[
+        bool, typer.Option("--all", help="Segment every log again, also those whose bytes and settings are unchanged.")
+    ] = False,
     warehouse: WarehouseOpt = None,
 ) -> None:
-    """Segment every current pot log into jumps, flag them, and write the `jumps` view.
+    """Segment the current pot logs into jumps, flag them, and write the `jumps` view. Logs already
+    segmented from the same bytes with the same protocol settings keep their detections.
 
     Example: hopstudy jumps --warehouse warehouse/hopstudy.duckdb
     """
@@ -37,12 +41,18 @@ def jumps(
     def run():
         proto = load_protocol(protocol) if protocol is not None else None
         with _open(warehouse) as wh:
-            return segment_all(wh, proto)
+            return segment_all(wh, proto, everything=everything)
 
     report = stage(run)
-    out.print(f"{report.n_logs} pot logs, {report.n_samples:,} samples: {report.n_jumps} jumps,"
-              f" {report.n_flagged} flagged; {report.n_stale_marked} older detections marked stale"
-              f" ({report.samples_per_s / 1e6:.1f} M samples/s segmentation)")
+    segmented = report.n_logs - report.n_kept
+    speed = f", {report.samples_per_s / 1e6:.1f} M samples/s" if segmented else ""
+    out.print(f"{report.n_logs} pot logs ({segmented} segmented{speed}; {report.n_kept} unchanged since their last"
+              f" segmentation): {report.n_jumps} jumps, {report.n_flagged} flagged;"
+              f" {report.n_stale_marked} older detections marked stale")
+    if report.back_to_pending:
+        shown = ", ".join(report.back_to_pending[:20])
+        more = f", ... ({len(report.back_to_pending)} in all)" if len(report.back_to_pending) > 20 else ""
+        out.print(f"back to pending review (their samples changed): {shown}{more}", markup=False)
     odd = report.experiments[report.experiments.jumps != report.experiments.expected_jumps]
     for row in odd.itertuples(index=False):
         out.print(f"{row.path}: {row.jumps} jumps found, the protocol expects {row.expected_jumps}")

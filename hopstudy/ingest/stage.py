@@ -53,6 +53,7 @@ class IngestReport:
     unplanned_runs: tuple[str, ...]
     warnings: tuple[str, ...] = field(default=())
     repeated_runs: tuple[str, ...] = field(default=())
+    changes: tuple[str, ...] = field(default=())
 
     def _paths(self, outcome: str) -> tuple[str, ...]:
         return tuple(f.path for f in self.files if f.outcome == outcome)
@@ -182,12 +183,15 @@ def _store_charger(ctx: _Context, raw: _Raw, log: ChargeLog) -> FileResult:
     done = _unchanged(ctx, raw, "charger")
     if done:
         return done
+    if ingest_sql.linked_experiments(ctx.wh, "charger", raw.path):
+        log.charge_for_experiment(raw.path)
     with ctx.wh.transaction():
         outcome, version = _begin_version(ctx, raw, "charger", log.lines_total, log.lines_damaged)
         ingest_sql.insert_damaged(ctx.wh, raw.sha256, [d[0] for d in log.damaged], [d[1] for d in log.damaged],
                                   [d[2] for d in log.damaged])
         ingest_sql.insert_charge(ctx.wh, raw.sha256, raw.path, log.summary())
         ingest_sql.insert_charger_records(ctx.wh, raw.sha256, log.records)
+        ingest_sql.relink_experiments(ctx.wh, "charger", raw.path, raw.sha256)
     return FileResult(raw.path, "charger", raw.sha256, outcome, version, log.lines_total, log.lines_damaged)
 
 
@@ -226,6 +230,10 @@ def _pot(ctx: _Context, raw: _Raw, experiment_id: str | None = None) -> FileResu
     clash = _pot_clash(ctx, exp, raw.path, raw.sha256)
     if clash:
         raise HopstudyError(f"{raw.path}: {clash}")
+    named_by = [e for e in ingest_sql.linked_experiments(ctx.wh, "pot", raw.path) if e != exp]
+    if named_by:
+        raise HopstudyError(f"{raw.path}:{header.header_lines}: pot log of experiment {exp}, but the sheet names it"
+                            f" for {', '.join(named_by)}")
     pot = read_pot_log(raw.data, raw.path, wanted)
     with ctx.wh.transaction():
         outcome, version = _begin_version(ctx, raw, "pot", pot.lines_total, pot.lines_damaged, exp)
@@ -235,6 +243,7 @@ def _pot(ctx: _Context, raw: _Raw, experiment_id: str | None = None) -> FileResu
             ingest_sql.insert_pot_log(ctx.wh, raw.sha256, raw.path, pot)
         else:
             ingest_sql.make_pot_current(ctx.wh, raw.sha256)
+        ingest_sql.relink_experiments(ctx.wh, "pot", raw.path, raw.sha256)
     return FileResult(raw.path, "pot", raw.sha256, outcome, version, pot.lines_total, pot.lines_damaged, exp)
 
 
@@ -242,7 +251,7 @@ def _pot(ctx: _Context, raw: _Raw, experiment_id: str | None = None) -> FileResu
 
 def _passive(ctx: _Context, raw: _Raw) -> FileResult:
     done = _unchanged(ctx, raw, "passive")
-    if done:
+    if done and not _links_changed(ctx, raw, "passive"):
         return done
     points, lines_total = read_passive(raw.data, raw.path)
     protocol = _protocol(ctx)
@@ -267,9 +276,14 @@ def _passive(ctx: _Context, raw: _Raw) -> FileResult:
                       min_points=protocol.passive_draw.min_points,
                       min_r_squared=protocol.passive_draw.min_r_squared, source=raw.path)
     for log_raw, log in logs:
-        ctx.done[log_raw.path] = _store_charger(ctx, log_raw, log)
+        if log_raw.path not in ctx.done:
+            ctx.done[log_raw.path] = _store_charger(ctx, log_raw, log)
     with ctx.wh.transaction():
-        outcome, version = _begin_version(ctx, raw, "passive", lines_total, 0)
+        if done:
+            ingest_sql.retire_passive_rows(ctx.wh, raw.sha256)
+            outcome, version = "relinked", done.version
+        else:
+            outcome, version = _begin_version(ctx, raw, "passive", lines_total, 0)
         ingest_sql.insert_passive(ctx.wh, raw.sha256, raw.path,
                                   fit.as_dict() | {"protocol_id": protocol.protocol_id}, points)
     return FileResult(raw.path, "passive", raw.sha256, outcome, version, lines_total, 0)
@@ -379,9 +393,27 @@ def _check_pot_free(ctx: _Context, pot_of: dict[str, tuple[str, int]], rec: dict
         raise HopstudyError(f"{where}: pot log {path}: {clash}")
 
 
+def _file_sha256(path: str) -> str | None:
+    """SHA-256 of a file's bytes as they are now (None when it cannot be read)."""
+    digest = hashlib.sha256()
+    try:
+        with open(path, "rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 22), b""):
+                digest.update(chunk)
+    except OSError:
+        return None
+    return digest.hexdigest()
+
+
+def _links_changed(ctx: _Context, raw: _Raw, kind: str = "sheet") -> bool:
+    """Whether any charger or pot log the current rows of this sheet (or passive calibration) name has
+    other bytes on disk now."""
+    return any(_file_sha256(path) != sha for path, sha in ingest_sql.linked_logs(ctx.wh, kind, raw.sha256))
+
+
 def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
     done = _unchanged(ctx, raw, "sheet")
-    if done:
+    if done and not _links_changed(ctx, raw):
         return done
     rows, lines_total = read_sheet(raw.data, raw.path)
     protocol = _protocol(ctx)
@@ -460,9 +492,13 @@ def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
             ctx.warnings.append(f"{log_raw.path}: charge ended at {v:.3f} V, far from the"
                                 f" {protocol.battery.storage_voltage_v} V storage voltage")
     with ctx.wh.transaction():
-        outcome, version = _begin_version(ctx, raw, "sheet", lines_total, 0)
+        if done:
+            ingest_sql.retire_sheet_rows(ctx.wh, raw.sha256)
+            outcome, version = "relinked", done.version
+        else:
+            outcome, version = _begin_version(ctx, raw, "sheet", lines_total, 0)
         if not frame.empty:
-            ingest_sql.insert_experiments(ctx.wh, raw.sha256, frame)
+            ingest_sql.insert_experiments(ctx.wh, raw.sha256, raw.path, frame)
     return FileResult(raw.path, "sheet", raw.sha256, outcome, version, lines_total, 0)
 
 
@@ -494,11 +530,16 @@ def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: s
             continue
         jobs.append((_ORDER[found], str(p), p, found))
     jobs.sort()
+    before = ingest_sql.experiments_snapshot(wh)
     for _, _, p, k in jobs:
         raw = _read(p)
         if raw.path in ctx.done:
             continue
         ctx.done[raw.path] = _HANDLERS[k](ctx, raw)
+    if any(f.kind == "charger" and f.outcome == "new_version" for f in ctx.done.values()):
+        for path in ingest_sql.current_paths(wh, "passive"):
+            if path not in ctx.done and Path(path).exists():
+                ctx.done[path] = _passive(ctx, _read(Path(path)))
     pva = plan_vs_actual(wh)
     missing = tuple(pva.loc[pva["status"] == "missing", "experiment_id"]) if not pva.empty else ()
     unplanned = tuple(pva.loc[pva["status"] == "unplanned", "experiment_id"]) if not pva.empty else ()
@@ -506,8 +547,62 @@ def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: s
     if len(repeated):
         ctx.warnings.append("repeated runs (each counted): "
                             + ", ".join(f"{e} x{n}" for e, n in zip(repeated["experiment_id"], repeated["runs"])))
+    changes = describe_changes(before, ingest_sql.experiments_snapshot(wh))
     return IngestReport(tuple(ctx.done.values()), missing, unplanned, tuple(ctx.warnings),
-                        tuple(repeated["experiment_id"]) if len(repeated) else ())
+                        tuple(repeated["experiment_id"]) if len(repeated) else (), changes)
+
+
+_WATCHED = (("date", "date"), ("starts", "starts"), ("jumps", "jumps"), ("duration_min", "duration"),
+            ("charged_mah", "charge mAh"), ("passive_mah", "passive mAh"), ("joules_per_jump", "J/jump"),
+            ("status", "status"), ("condition_id", "condition"))
+
+
+def _shown(value) -> str:
+    if value is None or (isinstance(value, float) and pd.isna(value)) or value is pd.NA:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(pd.Timestamp(value).date()) if hasattr(value, "year") else str(value)
+
+
+def describe_changes(before: pd.DataFrame, after: pd.DataFrame) -> tuple[str, ...]:
+    """What an ingest changed in the `experiments` view, experiment by experiment: added and removed runs,
+    changed cells (old -> new), replaced charger or pot logs. A passive-fit change that moves every
+    experiment is said once."""
+    if after.empty and before.empty:
+        return ()
+    key = ["experiment_id", "run"]
+    old = before.set_index(key) if not before.empty else pd.DataFrame(columns=after.columns).set_index(key)
+    new = after.set_index(key) if not after.empty else pd.DataFrame(columns=before.columns).set_index(key)
+    out = []
+    added = [k for k in new.index if k not in old.index]
+    removed = [k for k in old.index if k not in new.index]
+
+    def runs(keys) -> str:
+        return ", ".join(e if r == 1 else f"{e} (run {r})" for e, r in keys)
+
+    if added:
+        out.append(f"{len(added)} experiment run(s) added: {runs(added)}")
+    if removed:
+        out.append(f"{len(removed)} experiment run(s) no longer on any sheet: {runs(removed)}")
+    both = [k for k in new.index if k in old.index]
+    passive_moved = [k for k in both if _shown(old.at[k, "passive_mah"]) != _shown(new.at[k, "passive_mah"])]
+    if len(passive_moved) > 1 and len(passive_moved) == len(both):
+        out.append(f"passive-draw fit changed: passive mAh of all {len(both)} experiment runs recomputed")
+        skip = {"passive_mah", "joules_per_jump"}
+    else:
+        skip = set()
+    for k in both:
+        parts = [f"{label} {_shown(old.at[k, col])} -> {_shown(new.at[k, col])}" for col, label in _WATCHED
+                 if col not in skip and _shown(old.at[k, col]) != _shown(new.at[k, col])]
+        if _shown(old.at[k, "charger_sha256"]) != _shown(new.at[k, "charger_sha256"]):
+            parts.append("charger log replaced")
+        if _shown(old.at[k, "pot_sha256"]) != _shown(new.at[k, "pot_sha256"]):
+            parts.append("pot log replaced (run `hopstudy jumps`: only jumps whose samples changed go back to"
+                         " pending)")
+        if parts:
+            out.append(f"{runs([k])}: " + "; ".join(parts))
+    return tuple(out)
 
 
 def plan_vs_actual(wh: Warehouse, plan_id: str | None = None) -> pd.DataFrame:

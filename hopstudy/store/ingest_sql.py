@@ -57,7 +57,8 @@ def supersede(wh: Warehouse, path: str) -> list[str]:
         "SELECT sha256 FROM raw_files WHERE path = ? AND status = 'current'", [path]).fetchall()]
     if not shas:
         return []
-    wh.con.execute("UPDATE raw_files SET status = 'superseded' WHERE path = ? AND status = 'current'", [path])
+    wh.con.execute("UPDATE raw_files SET status = 'superseded', superseded_at = now()"
+                   " WHERE path = ? AND status = 'current'", [path])
     gone = [r[0] for r in wh.con.execute(
         "SELECT s FROM (SELECT unnest(?::TEXT[]) AS s) WHERE s NOT IN"
         " (SELECT sha256 FROM raw_files WHERE status = 'current')", [shas]).fetchall()]
@@ -69,9 +70,78 @@ def supersede(wh: Warehouse, path: str) -> list[str]:
             " AND status = 'current'",
             [gone],
         )
+    wh.con.execute("UPDATE experiments_raw SET superseded_at = now() WHERE source_sha256 IN"
+                   " (SELECT unnest(?::TEXT[])) AND status = 'stale' AND superseded_at IS NULL", [gone])
     wh.con.execute("UPDATE jump_detections SET stale = TRUE WHERE source_sha256 IN (SELECT unnest(?::TEXT[]))"
                    " AND NOT stale", [gone])
     return shas
+
+
+_INPUTS_SHA = ("experiment_inputs_sha256(experiment_id, date, starts, jumps, duration_min, sheet_charged_mah,"
+               " charger_sha256, pot_sha256, notes, condition_id)")
+_LINK_COLUMN = {"charger": ("charger_path", "charger_sha256"), "pot": ("pot_path", "pot_sha256")}
+
+
+def linked_experiments(wh: Warehouse, kind: str, path: str) -> list[str]:
+    """Experiment ids of the current sheet rows that name this charger or pot log."""
+    col, _ = _LINK_COLUMN[kind]
+    return [r[0] for r in wh.con.execute(
+        f"SELECT DISTINCT experiment_id FROM experiments_raw WHERE status = 'current' AND {col} = ?"
+        " ORDER BY 1", [path]).fetchall()]
+
+
+def relink_experiments(wh: Warehouse, kind: str, path: str, sha256: str) -> int:
+    """Inside the transaction of a new version of a linked log: the current sheet rows that name it
+    become a new version pointing at the new bytes (the old rows are kept as history)."""
+    col, sha_col = _LINK_COLUMN[kind]
+    where = f"status = 'current' AND {col} = ? AND {sha_col} IS DISTINCT FROM ?"
+    n = int(wh.con.execute(
+        f"INSERT INTO experiments_raw SELECT * REPLACE (? AS {sha_col}, now() AS ingested_at,"
+        f" NULL::TIMESTAMPTZ AS superseded_at, NULL::TEXT AS inputs_sha256) FROM experiments_raw WHERE {where}",
+        [sha256, path, sha256]).fetchone()[0])
+    if n:
+        wh.con.execute(f"UPDATE experiments_raw SET status = 'stale', superseded_at = now() WHERE {where}",
+                       [path, sha256])
+        _fill_inputs_sha(wh)
+    return n
+
+
+def retire_sheet_rows(wh: Warehouse, sheet_sha256: str) -> None:
+    """The current rows of a sheet whose bytes did not change but whose linked logs did: they are
+    replaced by rows made from the new logs."""
+    wh.con.execute("UPDATE experiments_raw SET status = 'stale', superseded_at = now()"
+                   " WHERE source_sha256 = ? AND status = 'current'", [sheet_sha256])
+
+
+def current_paths(wh: Warehouse, kind: str) -> list[str]:
+    """Paths of the current raw files of one kind."""
+    return [r[0] for r in wh.con.execute(
+        "SELECT DISTINCT path FROM raw_files WHERE kind = ? AND status = 'current' ORDER BY 1", [kind]).fetchall()]
+
+
+def retire_passive_rows(wh: Warehouse, passive_sha256: str) -> None:
+    """The fit and points of a calibration file whose bytes did not change but whose charger logs did."""
+    for table in ("passive_fits", "passive_calibrations"):
+        wh.con.execute(f"UPDATE {table} SET status = 'stale' WHERE source_sha256 = ? AND status = 'current'",
+                       [passive_sha256])
+
+
+def linked_logs(wh: Warehouse, kind: str, sha256: str) -> list[tuple[str, str]]:
+    """(path, sha256) of every log the current rows of this sheet (charger and pot logs) or passive
+    calibration (charger logs) name."""
+    if kind == "passive":
+        sql = ("SELECT DISTINCT charger_path, charger_sha256 FROM passive_calibrations WHERE source_sha256 = $1"
+               " AND status = 'current' AND charger_path IS NOT NULL ORDER BY 1")
+    else:
+        sql = ("SELECT DISTINCT path, sha FROM (SELECT charger_path AS path, charger_sha256 AS sha FROM"
+               " experiments_raw WHERE source_sha256 = $1 AND status = 'current' UNION ALL SELECT pot_path,"
+               " pot_sha256 FROM experiments_raw WHERE source_sha256 = $1 AND status = 'current')"
+               " WHERE path IS NOT NULL ORDER BY path")
+    return [(r[0], r[1]) for r in wh.con.execute(sql, [sha256]).fetchall()]
+
+
+def _fill_inputs_sha(wh: Warehouse) -> None:
+    wh.con.execute(f"UPDATE experiments_raw SET inputs_sha256 = {_INPUTS_SHA} WHERE inputs_sha256 IS NULL")
 
 
 def insert_raw_file(wh: Warehouse, *, path: str, sha256: str, kind: str, size: int, lines_total: int,
@@ -236,14 +306,22 @@ _EXPERIMENT_COLS = [
 ]
 
 
-def insert_experiments(wh: Warehouse, sha256: str, rows: pd.DataFrame) -> None:
+def insert_experiments(wh: Warehouse, sha256: str, sheet_path: str, rows: pd.DataFrame) -> None:
     frame = rows[_EXPERIMENT_COLS].copy()
     with wh.registered("_experiments", frame) as con:
         con.execute(
-            f"INSERT INTO experiments_raw (source_sha256, {', '.join(_EXPERIMENT_COLS)})"
-            f" SELECT ?, {', '.join(_EXPERIMENT_COLS)} FROM _experiments",
-            [sha256],
+            f"INSERT INTO experiments_raw (source_sha256, sheet_path, ingested_at, {', '.join(_EXPERIMENT_COLS)})"
+            f" SELECT ?, ?, now(), {', '.join(_EXPERIMENT_COLS)} FROM _experiments",
+            [sha256, sheet_path],
         )
+    _fill_inputs_sha(wh)
+
+
+def experiments_snapshot(wh: Warehouse) -> pd.DataFrame:
+    """The `experiments` view as it stands (to tell what an ingest changed)."""
+    if not wh.has_relation("experiments"):
+        return pd.DataFrame()
+    return wh.query_df("SELECT * FROM experiments ORDER BY experiment_id, run")
 
 
 _OTHER_SHEETS = ("WITH sheets AS (SELECT sha256, min(path) AS path FROM raw_files"

@@ -15,7 +15,7 @@ _DETECTION_COLUMNS = (
     "last_line_no", "n_window_samples", "t_release_s", "t_touchdown_s", "t_bottom_s", "t_liftoff_s",
     "t_apex_s", "t_catch_s", "release_m", "touchdown_m", "bottom_m", "liftoff_m", "apex_m", "flight_s",
     "stance_s", "touchdown_speed_m_per_s", "rise_m", "ballistic_rise_m", "apex_fit_rms_m", "auto_flags",
-    "expected_jumps", "note",
+    "expected_jumps", "note", "segmentation_key",
 )
 
 
@@ -83,10 +83,35 @@ def experiment_protocol_ids(wh: Warehouse) -> dict[str, str]:
     if not (wh.has_relation("experiments_raw") and _has_column(wh, "experiments_raw", "protocol_id")):
         return {}
     rows = wh.con.execute(
-        "SELECT experiment_id, any_value(protocol_id) FROM experiments_raw WHERE protocol_id IS NOT NULL"
-        " GROUP BY experiment_id"
+        "SELECT experiment_id, min(protocol_id) FROM experiments_raw WHERE protocol_id IS NOT NULL"
+        " AND status = 'current' GROUP BY experiment_id"
     ).fetchall()
     return {e: p for e, p in rows}
+
+
+def segmentation_keys(wh: Warehouse) -> dict[str, str]:
+    """source_sha256 -> the key its current detections were made with (logs without detections absent)."""
+    if not _has_column(wh, "jump_detections", "segmentation_key"):
+        return {}
+    return {r[0]: r[1] for r in wh.con.execute(
+        "SELECT source_sha256, min(segmentation_key) FROM jump_detections WHERE NOT stale"
+        " GROUP BY source_sha256 HAVING count(DISTINCT segmentation_key) = 1 AND count(segmentation_key) = count(*)"
+    ).fetchall()}
+
+
+def detection_counts(wh: Warehouse, source_sha256: str) -> tuple[int, int]:
+    """(jumps, flagged) among the current detections of one pot log."""
+    n, flagged = wh.con.execute(
+        "SELECT count(*), count(*) FILTER (WHERE auto_flags <> '') FROM jump_detections"
+        " WHERE source_sha256 = ? AND NOT stale", [source_sha256]).fetchone()
+    return int(n), int(flagged)
+
+
+def decided_jump_ids(wh: Warehouse) -> set[str]:
+    """Jumps of the `jumps` view with a decision in force (accepted or rejected)."""
+    if not wh.has_relation("jumps"):
+        return set()
+    return {r[0] for r in wh.con.execute("SELECT jump_id FROM jumps WHERE decision <> 'pending'").fetchall()}
 
 
 def mark_stale_detections(wh: Warehouse, current_sha256: list[str]) -> int:

@@ -94,13 +94,13 @@ def load_conditions(wh: Warehouse, protocol_id: str) -> pd.DataFrame:
 def load_experiments(wh: Warehouse, condition_ids: list[str]) -> pd.DataFrame:
     """Experiments of the given conditions, every status, with the columns the analysis uses."""
     present = set(relation_columns(wh, "experiments"))
-    optional = [c for c in ("day", "plan_id") if c in present]
+    optional = [c for c in ("day", "plan_id", "run") if c in present]
     cols = ["experiment_id", "condition_id", "date", "starts", "jumps", "joules_per_jump", "status", *optional]
     if not condition_ids or not present:
         return pd.DataFrame(columns=list(dict.fromkeys([*cols, "day"])))
     frame = wh.con.execute(
         f"SELECT {', '.join(cols)} FROM experiments WHERE list_contains(?, condition_id)"
-        " ORDER BY experiment_id",
+        f" ORDER BY experiment_id{', run' if 'run' in present else ''}",
         [condition_ids],
     ).df()
     if "day" not in frame.columns:

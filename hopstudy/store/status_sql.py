@@ -41,18 +41,21 @@ def status_counts(wh: Warehouse) -> dict[str, dict]:
             wh, "SELECT count(*) AS n FROM charger_records WHERE status = 'current'")["n"]
     if wh.has_relation("experiments"):
         out["experiments"] = _one(wh, """
-            SELECT count(*) FILTER (WHERE status <> 'stale') AS run,
+            SELECT count(*) AS run,
                    count(*) FILTER (WHERE status = 'ok') AS usable,
-                   count(*) FILTER (WHERE status NOT IN ('ok', 'stale')) AS excluded,
-                   count(*) FILTER (WHERE status = 'stale') AS stale,
-                   count(*) FILTER (WHERE unplanned AND status <> 'stale') AS unplanned
+                   count(*) FILTER (WHERE status <> 'ok') AS excluded,
+                   count(*) FILTER (WHERE unplanned) AS unplanned
             FROM experiments""")
+        if wh.has_relation("experiment_versions"):
+            out["experiments"].update(_one(wh, """
+                SELECT count(*) FILTER (WHERE status = 'superseded') AS superseded_versions,
+                       count(DISTINCT experiment_id) FILTER (WHERE status = 'superseded') AS corrected_experiments
+                FROM experiment_versions"""))
         if out["plan"]["latest_plan"]:
             out["experiments"].update(_one(wh, f"""
                 SELECT count(*) AS missing FROM plan_slots s
                 WHERE s.plan_id = '{out["plan"]["latest_plan"]}'
-                  AND NOT EXISTS (SELECT 1 FROM experiments e WHERE e.experiment_id = s.experiment_id
-                                  AND e.status <> 'stale')"""))
+                  AND NOT EXISTS (SELECT 1 FROM experiments e WHERE e.experiment_id = s.experiment_id)"""))
     if wh.has_relation("jumps"):
         out["jumps"] = _one(wh, """
             SELECT count(*) AS detected,
@@ -63,6 +66,10 @@ def status_counts(wh: Warehouse) -> dict[str, dict]:
             FROM jumps""")
         if wh.has_relation("jump_detections"):
             out["jumps"].update(_one(wh, "SELECT count(*) FILTER (WHERE stale) AS stale_detections FROM jump_detections"))
+            out["jumps"].update(_one(wh, """
+                SELECT count(*) AS unsegmented_pot_logs FROM raw_files r
+                WHERE r.kind = 'pot' AND r.status = 'current'
+                  AND NOT EXISTS (SELECT 1 FROM jump_detections d WHERE d.source_sha256 = r.sha256)"""))
     if wh.has_relation("predictions"):
         out["predictions"] = _one(wh, """
             SELECT count(DISTINCT run_id) AS runs, count(*) AS points,
