@@ -13,7 +13,13 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from hopstudy.cli.common import WarehouseOpt, app, out, protocol_app, stage
+from hopstudy.cli.common import WarehouseOpt, app, err, out, protocol_app, stage
+
+# `hopstudy sql` limits: enough for any table an analyst reads on screen or pipes to a script, small enough
+# that a runaway query stops long before it takes the machine.
+SQL_ROW_LIMIT = 10_000
+SQL_TIMEOUT_S = 30.0
+SQL_MEMORY_LIMIT = "1GB"
 
 
 @protocol_app.command("check")
@@ -77,9 +83,16 @@ def plan(
 def sql(
     query: Annotated[str, typer.Argument(help="SELECT statement(s) to run.")],
     fmt: Annotated[str, typer.Option("--format", help="table, csv or json.")] = "table",
+    limit: Annotated[int, typer.Option("--limit", help="At most this many rows; a note on stderr says when"
+                                       " rows were cut.")] = SQL_ROW_LIMIT,
+    timeout_s: Annotated[float, typer.Option("--timeout", help="Seconds before a running query is stopped.")
+                         ] = SQL_TIMEOUT_S,
+    memory_limit: Annotated[str, typer.Option("--memory-limit", help="Memory the query may use (DuckDB's"
+                                              " limit; the process may use twice that on top).")
+                            ] = SQL_MEMORY_LIMIT,
     warehouse: WarehouseOpt = None,
 ) -> None:
-    """Query the warehouse read-only.
+    """Query the warehouse read-only: queries only, no file or network access, limited rows, memory and time.
 
     Example: hopstudy sql "SELECT code, count(*) FROM plan_slots JOIN conditions USING (condition_id) GROUP BY 1"
     """
@@ -88,7 +101,10 @@ def sql(
 
     if fmt not in ("table", "csv", "json"):
         stage(lambda: (_ for _ in ()).throw(HopstudyError(f"sql: --format must be table, csv or json, not {fmt!r}")))
-    res = stage(lambda: read_only_query(warehouse, query))
+    res = stage(lambda: read_only_query(warehouse, query, row_limit=limit, timeout_s=timeout_s,
+                                                   memory_limit=memory_limit))
+    if res.cut_at is not None:
+        err.print(f"sql: rows cut at {res.cut_at} (--limit); the query has more", markup=False)
     if fmt == "csv":
         buf = io.StringIO()
         writer = csv.writer(buf, lineterminator="\n")

@@ -69,9 +69,12 @@ class Warehouse:
 
     @classmethod
     def open(
-        cls, path: str | Path | None = None, read_only: bool = False, wait_s: float = 3.0
+        cls, path: str | Path | None = None, read_only: bool = False, wait_s: float = 3.0,
+        config: dict[str, object] | None = None,
     ) -> Warehouse:
-        """Open (creating and migrating if needed); wait up to `wait_s` for another process's lock."""
+        """Open (creating and migrating if needed); wait up to `wait_s` for another process's lock.
+
+        `config` holds DuckDB settings applied as the connection opens (the locked-down `sql` connection)."""
         target = Path(path) if path is not None else default_warehouse_path()
         if str(target) != ":memory:":
             if read_only and not target.exists():
@@ -80,7 +83,7 @@ class Warehouse:
         deadline = time.monotonic() + wait_s
         while True:
             try:
-                con = duckdb.connect(str(target), read_only=read_only)
+                con = duckdb.connect(str(target), read_only=read_only, config=config or {})
                 break
             except duckdb.Error as exc:
                 if not _is_lock_error(exc):
