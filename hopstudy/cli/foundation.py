@@ -123,7 +123,8 @@ def export_cmd(
     directory: Annotated[Path, typer.Argument(help="Folder to write the Parquet files into.")],
     warehouse: WarehouseOpt = None,
 ) -> None:
-    """Write every warehouse table to Parquet (one file per table) plus a manifest with the schema version.
+    """Write every warehouse table to Parquet (one file per table) into a new folder, plus a manifest with
+    the schema version and each file's row count, SHA-256 and row fingerprint.
 
     Example: hopstudy export exports/2021-03
     """
@@ -144,18 +145,15 @@ def import_cmd(
     directory: Annotated[Path, typer.Argument(help="A folder written by `hopstudy export`.")],
     warehouse: WarehouseOpt = None,
 ) -> None:
-    """Rebuild a warehouse from a Parquet export (into a new, empty warehouse file).
+    """Rebuild a warehouse from a Parquet export into a new warehouse file, after checking every table's
+    file, SHA-256, row count and row fingerprint against the export's manifest.
 
     Example: hopstudy import exports/2021-03 --warehouse warehouse/copy.duckdb
     """
-    from hopstudy.store import Warehouse
+    from hopstudy.store import default_warehouse_path
     from hopstudy.store.transfer import import_warehouse
 
-    def run():
-        with Warehouse.open(warehouse) as wh:
-            return import_warehouse(wh, directory)
-
-    rep = stage(run)
+    rep = stage(lambda: import_warehouse(warehouse or default_warehouse_path(), directory))
     out.print(f"imported {len(rep.tables)} tables ({sum(rep.tables.values())} rows) from {rep.directory}")
 
 
