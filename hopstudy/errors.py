@@ -15,3 +15,9 @@ def at(path: object, line: int | None, reason: str) -> HopstudyError:
     """Build an error message of the form `path:line: reason` (line omitted when unknown)."""
     where = f"{path}:{line}" if line is not None else f"{path}"
     return HopstudyError(f"{where}: {reason}")
+
+
+def first_line(exc: BaseException) -> str:
+    """An exception's message cut to its first line (its type's name when the message is empty)."""
+    lines = str(exc).strip().splitlines()
+    return lines[0] if lines else type(exc).__name__

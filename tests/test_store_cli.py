@@ -258,6 +258,20 @@ def test_sql_memory_limit_stops_hungry_queries_with_one_line(planned_wh):
         "error: sql: --memory-limit must be a size such as 512MB or 2GB, not 'lots'\n")
 
 
+def test_sql_refuses_limits_it_cannot_keep(planned_wh):
+    _, wh = planned_wh
+    for kwargs, expected in [({"row_limit": 0}, "--limit must be at least 1, not 0"),
+                             ({"timeout_s": 0.0}, "--timeout must be more than 0 and at most 86400 seconds, not 0"),
+                             ({"timeout_s": float("inf")}, "not inf"), ({"timeout_s": float("nan")}, "not nan"),
+                             ({"memory_limit": "10MB"}, "--memory-limit 10MB is too small (at least 64MB)"),
+                             ({"memory_limit": "1e3GB"}, "--memory-limit must be a size such as 512MB or 2GB")]:
+        args = {"row_limit": 10, "timeout_s": 30.0, "memory_limit": "1GB", **kwargs}
+        with pytest.raises(HopstudyError, match="^sql: ") as caught:
+            read_only_query(wh, "SELECT 1", **args)
+        assert expected in str(caught.value)
+    assert read_only_query(wh, "SELECT 1", row_limit=1, timeout_s=86_400, memory_limit="0.5GB").rows == [(1,)]
+
+
 def test_errors_are_one_line_and_debug_shows_traceback(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(PROTOCOL_PATH.read_text().replace("jumps = 25", "jumps = -1"))

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import duckdb
 
-from hopstudy.errors import HopstudyError
+from hopstudy.errors import HopstudyError, first_line
 from hopstudy.store.db import Warehouse
 
 _QUERY_HELP = ("`hopstudy sql` runs queries only: SELECT, WITH, FROM, VALUES, DESCRIBE, SHOW, SUMMARIZE"
@@ -29,6 +29,7 @@ _UNITS = {"": 1, "B": 1, "KB": 10**3, "MB": 10**6, "GB": 10**9, "TB": 10**12,
 _MEMORY = re.compile(r"^\s*(\d+(?:\.\d+)?)\s*([KMGT]I?B|B)?\s*$", re.IGNORECASE)
 # Below this a query cannot even open the warehouse's catalog comfortably.
 _MIN_MEMORY_BYTES = 64 * 10**6
+_MAX_TIMEOUT_S = 86_400.0  # a day; longer waits overflow the timer
 
 
 @dataclass(frozen=True)
@@ -140,7 +141,7 @@ def _check_statements(con: duckdb.DuckDBPyConnection, sql: str) -> list:
     try:
         statements = con.extract_statements(sql)
     except duckdb.Error as exc:
-        raise HopstudyError(f"sql: {str(exc).splitlines()[0]}") from exc
+        raise HopstudyError(f"sql: {first_line(exc)}") from exc
     if not statements:
         raise HopstudyError("sql: no statement given")
     for st in statements:
@@ -212,8 +213,9 @@ def read_only_query(
     `hopstudy sql --help`)."""
     if row_limit < 1:
         raise HopstudyError(f"sql: --limit must be at least 1, not {row_limit}")
-    if not timeout_s > 0:
-        raise HopstudyError(f"sql: --timeout must be more than 0 seconds, not {timeout_s}")
+    if not 0 < timeout_s <= _MAX_TIMEOUT_S:
+        raise HopstudyError(f"sql: --timeout must be more than 0 and at most {_MAX_TIMEOUT_S:g} seconds,"
+                            f" not {timeout_s:g}")
     memory_bytes = parse_memory(memory_limit)
     with Warehouse.open(path, read_only=True, config=_closed_config(memory_bytes)) as wh:
         _lock(wh.con, wh.path)
@@ -249,9 +251,9 @@ def read_only_query(
                     " (aggregate or filter in SQL, select fewer rows or smaller columns, or raise --memory-limit)"
                 ) from exc
             if isinstance(exc, duckdb.PermissionException):
-                raise HopstudyError(f"sql: refused: {str(exc).splitlines()[0]} (`hopstudy sql` reads the warehouse"
+                raise HopstudyError(f"sql: refused: {first_line(exc)} (`hopstudy sql` reads the warehouse"
                                     " and nothing else)") from exc
-            raise HopstudyError(f"sql: {str(exc).splitlines()[0]}") from exc
+            raise HopstudyError(f"sql: {first_line(exc)}") from exc
         finally:
             done.set()
             timer.join()

@@ -22,7 +22,7 @@ from pathlib import Path
 import duckdb
 
 from hopstudy import __version__
-from hopstudy.errors import HopstudyError
+from hopstudy.errors import HopstudyError, first_line
 from hopstudy.store.db import Warehouse, migrations
 
 MANIFEST = "hopstudy-export.json"
@@ -118,7 +118,7 @@ def export_warehouse(wh: Warehouse, directory: str | Path) -> TransferReport:
     try:
         return _export(wh, out)
     except (duckdb.Error, OSError) as exc:
-        reason = str(exc).splitlines()[0] if isinstance(exc, duckdb.Error) else (exc.strerror or str(exc))
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else first_line(exc)
         raise HopstudyError(f"{out}: export stopped part way ({reason}); it has no manifest, delete it") from exc
 
 
@@ -246,7 +246,7 @@ def _load_table(con: duckdb.DuckDBPyConnection, table: str, path: Path, entry: d
     try:
         got = _columns(con, f"read_parquet({_sql_str(path)})")
     except duckdb.Error as exc:
-        raise HopstudyError(f"{path}: not a readable Parquet file ({str(exc).splitlines()[0]})") from exc
+        raise HopstudyError(f"{path}: not a readable Parquet file ({first_line(exc)})") from exc
     if got != want:
         diff = next(((w, g) for w, g in zip(want, got) if w != g), None)
         detail = (f"column {diff[1][0]} {diff[1][1]} where table {table} has {diff[0][0]} {diff[0][1]}" if diff
@@ -256,7 +256,7 @@ def _load_table(con: duckdb.DuckDBPyConnection, table: str, path: Path, entry: d
     try:
         con.execute(f"INSERT INTO {_quote(into)} ({col_sql}) SELECT {col_sql} FROM read_parquet({_sql_str(path)})")
     except duckdb.Error as exc:
-        raise HopstudyError(f"{path}: cannot load into table {table} ({str(exc).splitlines()[0]})") from exc
+        raise HopstudyError(f"{path}: cannot load into table {table} ({first_line(exc)})") from exc
     rows = int(con.execute(f"SELECT count(*) FROM {_quote(into)}").fetchone()[0])
     if rows != entry["rows"]:
         raise HopstudyError(f"{path}: holds {rows} rows, the manifest says {entry['rows']} (table {table})")
@@ -298,7 +298,7 @@ def _import(src: Path, target: Path) -> TransferReport:
                 counts[table] = _load_table(con, table, src / tables[table]["file"], tables[table])
         _move_into_place(scratch / target.name, target)
     except duckdb.Error as exc:  # the disk filling up under the new warehouse, ...
-        raise HopstudyError(f"{target}: import stopped, nothing written ({str(exc).splitlines()[0]})") from exc
+        raise HopstudyError(f"{target}: import stopped, nothing written ({first_line(exc)})") from exc
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
         if made_parent and target.parent.exists() and not any(target.parent.iterdir()):
