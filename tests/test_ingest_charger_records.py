@@ -1,5 +1,6 @@
 """Charger records in the warehouse: every raw line of each real charger log is a record, a damaged
-line or a header/blank line, and the charge recomputed in SQL from the records is the stored one."""
+line or a header/blank line; the charge recomputed in SQL from the stored phases, and the integrated
+current recomputed in SQL from the stored records, are the stored ones."""
 
 from __future__ import annotations
 
@@ -13,23 +14,28 @@ from hopstudy.store import Warehouse
 from tests.test_ingest_charger import sources_table
 
 REAL = fixture_path("charger", "real").resolve()
-NAMES = [name for name, _ in sources_table()]
+EXPECTED = {e.name: e for e in sources_table()}
+NAMES = list(EXPECTED)
 
-# The spec's rule over the stored records: the capacity at the end of the last charge phase minus
-# where that phase began (0 when it opens the run); a LogView export (no mode) is one charge phase.
+# The spec's rule over the stored phases: the count at the end of the last charge phase minus the count
+# it was measured from; and the current over that phase's counted span, integrated from the stored records
+# (trapezoids over the record intervals; mode-128/130 records have no current and are left out).
 RECOMPUTED_CHARGE_SQL = """
-WITH r AS (
-    SELECT source_sha256, line_no, coalesce(mode, 1) AS mode, capacity_mah,
-           lag(coalesce(mode, 1)) OVER w AS prev_mode, lag(capacity_mah) OVER w AS prev_mah
-    FROM charger_records
-    WHERE status = 'current' AND capacity_mah IS NOT NULL
-    WINDOW w AS (PARTITION BY source_sha256, run ORDER BY line_no)
+WITH last AS (
+    SELECT source_sha256, arg_max(end_mah - start_mah, phase) AS charged_mah, arg_max(start_line, phase) AS a,
+           arg_max(last_line, phase) AS b, any_value(run) AS run
+    FROM charge_phases WHERE status = 'current' AND kind = 'charge' GROUP BY source_sha256
+), span AS (
+    SELECT r.source_sha256, r.time_s, r.current_a,
+           lead(r.time_s) OVER w AS next_t, lead(r.current_a) OVER w AS next_i
+    FROM charger_records r JOIN last l ON l.source_sha256 = r.source_sha256 AND r.run = l.run
+    WHERE r.status = 'current' AND r.current_a IS NOT NULL AND r.line_no BETWEEN l.a AND l.b
+    WINDOW w AS (PARTITION BY r.source_sha256 ORDER BY r.line_no)
 )
-SELECT source_sha256,
-       arg_max(capacity_mah, line_no) FILTER (WHERE mode = 1)
-       - arg_max(coalesce(prev_mah, 0), line_no) FILTER (WHERE mode = 1 AND prev_mode IS DISTINCT FROM 1)
-       AS charged_mah
-FROM r GROUP BY source_sha256
+SELECT l.source_sha256, l.charged_mah,
+       (SELECT sum((s.current_a + s.next_i) / 2 * (s.next_t - s.time_s)) / 3.6 FROM span s
+        WHERE s.source_sha256 = l.source_sha256 AND s.next_t IS NOT NULL) AS integrated_mah
+FROM last l
 """
 
 
@@ -39,7 +45,7 @@ def raw_lines(data: bytes) -> list[bytes]:
 
 
 def header_or_blank(name: str, lines: list[bytes]) -> set[int]:
-    if name.endswith(".csv"):
+    if not lines[0].startswith(b"$"):
         return {1} | {i + 1 for i, line in enumerate(lines) if not line.strip()}
     return {i + 1 for i, line in enumerate(lines) if not line.strip() or line.startswith(b"@")}
 
@@ -91,17 +97,36 @@ def test_mode_128_records_are_kept_without_a_capacity(real_wh):
     assert n_128[0] == n_128[1] == 9 + 13
 
 
-def test_charge_recomputed_in_sql_from_the_records_is_the_stored_charge(real_wh):
-    expected = dict(sources_table())
+def test_charge_recomputed_in_sql_from_the_phases_and_records_is_the_stored_charge(real_wh):
     with Warehouse.open(real_wh, read_only=True) as wh:
         got = wh.con.execute(
-            f"SELECT c.path, c.charged_mah, r.charged_mah FROM charges c JOIN ({RECOMPUTED_CHARGE_SQL}) r"
-            " USING (source_sha256) WHERE c.status = 'current'").fetchall()
-    by_name = {p.rsplit("/", 1)[-1]: (stored, recomputed) for p, stored, recomputed in got}
-    assert set(by_name) == set(expected)
-    for name, mah in expected.items():
-        assert by_name[name] == (mah, mah), name
-    assert [m for m in expected.values() if m is not None] == [464, 1117, 95, 765]
+            f"SELECT c.path, c.charged_mah, c.counter_mah, c.integrated_mah, c.flag_reason, r.charged_mah,"
+            f" r.integrated_mah FROM charges c LEFT JOIN ({RECOMPUTED_CHARGE_SQL}) r USING (source_sha256)"
+            " WHERE c.status = 'current'").fetchall()
+    by_name = {row[0].rsplit("/", 1)[-1]: row[1:] for row in got}
+    assert set(by_name) == set(EXPECTED)
+    for name, exp in EXPECTED.items():
+        charged, counter, integral, flag, recomputed, recomputed_integral = by_name[name]
+        if exp.outcome.startswith("refused"):
+            assert charged is None and counter is None and flag is None, name
+            continue
+        assert charged == counter == recomputed == exp.counter_mah, name
+        assert integral == pytest.approx(recomputed_integral, abs=1e-9), name
+        assert integral == pytest.approx(exp.integrated_mah, abs=0.05), name
+        assert (flag is None) == exp.outcome.startswith("charged"), name
+
+
+def test_phases_are_stored_with_the_restart_of_the_cycle_log(real_wh):
+    name = "dataexplorer__X6_LiFe_10&3A[Cycle_2].txt"
+    with Warehouse.open(real_wh, read_only=True) as wh:
+        rows = wh.con.execute(
+            "SELECT run, phase, mode, p.kind, first_line, last_line, start_line, n_records, first_count_mah, start_mah,"
+            " end_mah, restarted FROM charge_phases p JOIN raw_files f ON f.sha256 = p.source_sha256"
+            " WHERE f.path = ? ORDER BY phase", [str(REAL / name)]).fetchall()
+    # records per phase: the lines of each span less its mode-128 lines (the charge: lines 3-375, 6 of them)
+    assert rows == [(1, 1, 1, "charge", 3, 375, 3, 367, 0, 0, 95, False),
+                    (1, 2, 4, "wait", 376, 436, 376, 61, 95, 95, 95, False),
+                    (1, 3, 2, "discharge", 437, 809, 438, 366, 95, 0, -149, True)]
 
 
 def test_a_superseded_log_keeps_its_records_stale_and_a_revert_reuses_them(tmp_path):

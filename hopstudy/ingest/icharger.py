@@ -9,6 +9,7 @@ opens the run). Every good record is returned in `ChargeLog.records` (one row pe
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 import numpy as np
 import pandas as pd
@@ -51,25 +52,140 @@ def records_frame(line_no: np.ndarray, run: np.ndarray, **columns) -> pd.DataFra
     return pd.DataFrame(data)
 
 
+# The physical cross-check: a charge whose counter and integrated current disagree by more than
+# CHECK_TOLERANCE_MAH or CHECK_TOLERANCE_FRACTION of the charge (whichever is larger) is flagged, and so is
+# one below NEAR_ZERO_MAH (an aborted start: the protocol's recharges are hundreds of mAh).
+CHECK_TOLERANCE_MAH = 20.0
+CHECK_TOLERANCE_FRACTION = 0.03
+NEAR_ZERO_MAH = 20.0
+RESTART_SEARCH_RECORDS = 5
+DISCHARGE_WORDS = ("entladen", "entladung", "discharge")
+MODE_NAMES = {CHARGE: "charge", DISCHARGE: "discharge", MONITOR: "monitor", WAIT: "wait", FINISHED: "finished",
+              ERROR: "error"}
+
+
+@dataclass(frozen=True)
+class ChargePhase:
+    """Consecutive records of one mode. The counter is measured from `start_line` (where it restarted,
+    past a stale first record) to `last_line`; `integrated_mah` is the current over that same span."""
+
+    index: int
+    mode: int | None
+    kind: str
+    first_line: int
+    last_line: int
+    start_line: int
+    n_records: int
+    start_time_s: float
+    end_time_s: float
+    first_count_mah: float
+    start_mah: float
+    end_mah: float
+    integrated_mah: float | None
+    restarted: bool
+    end_voltage_v: float | None
+    counter_drop: tuple[int, float, float] | None = None
+
+    @property
+    def counted_mah(self) -> float:
+        return self.end_mah - self.start_mah
+
+
 @dataclass(frozen=True)
 class ChargeRun:
-    """One run (the time restarts at 0 for the next run in a concatenated file)."""
+    """One run (the time restarts at 0 for the next run in a concatenated file) and its phases."""
 
     index: int
     first_line: int
     last_line: int
     n_records: int
-    n_charge_phases: int
-    charge_start_mah: float | None
-    charge_end_mah: float | None
-    end_voltage_v: float | None
+    phases: tuple[ChargePhase, ...]
     final_mah: float
 
     @property
+    def charge_phases(self) -> tuple[ChargePhase, ...]:
+        return tuple(p for p in self.phases if p.kind == "charge")
+
+    @property
+    def n_charge_phases(self) -> int:
+        return len(self.charge_phases)
+
+    @property
+    def last_charge(self) -> ChargePhase | None:
+        charges = self.charge_phases
+        return charges[-1] if charges else None
+
+    @property
+    def charge_start_mah(self) -> float | None:
+        return self.last_charge.start_mah if self.last_charge else None
+
+    @property
+    def charge_end_mah(self) -> float | None:
+        return self.last_charge.end_mah if self.last_charge else None
+
+    @property
+    def end_voltage_v(self) -> float | None:
+        return self.last_charge.end_voltage_v if self.last_charge else None
+
+    @property
     def charged_mah(self) -> float | None:
-        if self.charge_end_mah is None or self.charge_start_mah is None:
-            return None
-        return self.charge_end_mah - self.charge_start_mah
+        """End of the last charge phase minus where its counter started (after its restart)."""
+        return self.last_charge.counted_mah if self.last_charge else None
+
+
+@dataclass(frozen=True)
+class ChargeCheck:
+    """The physical cross-check of one charge: counter against integrated current, and why it is flagged."""
+
+    counter_mah: float
+    integrated_mah: float | None
+    reasons: tuple[str, ...]
+
+    @property
+    def flag_reason(self) -> str | None:
+        return "; ".join(self.reasons) if self.reasons else None
+
+
+def _mah(x: float) -> str:
+    return f"{x:.0f}" if abs(x - round(x)) < 1e-9 else f"{x:.1f}"
+
+
+def check_charge(run: ChargeRun) -> ChargeCheck | None:
+    """Counter against integrated current for the run's charge (None without a charge phase): flagged when
+    they disagree, when the charge is zero or near zero, when the counter drops inside the counted span,
+    or when an earlier charge phase (not followed by a discharge) is left out of the count."""
+    last = run.last_charge
+    if last is None:
+        return None
+    counter = last.counted_mah
+    integral = last.integrated_mah
+    reasons = []
+    if counter < NEAR_ZERO_MAH:
+        span = last.end_time_s - last.start_time_s
+        reasons.append(f"{'zero' if counter <= 0 else 'near-zero'} charge: {_mah(counter)} mAh in {span:.0f} s"
+                       " (an aborted charge?)")
+    if integral is not None:
+        diff = counter - integral
+        allowed = max(CHECK_TOLERANCE_MAH, CHECK_TOLERANCE_FRACTION * max(abs(counter), abs(integral)))
+        if abs(diff) > allowed:
+            base = max(abs(counter), abs(integral))
+            reasons.append(f"counter {_mah(counter)} mAh and integrated current {integral:.1f} mAh disagree by"
+                           f" {abs(diff):.1f} mAh ({100 * abs(diff) / base:.1f} %)")
+    if last.counter_drop is not None:
+        line, before, after = last.counter_drop
+        reasons.append(f"the counter drops from {_mah(before)} to {_mah(after)} mAh at line {line}")
+    for earlier in run.charge_phases[:-1]:
+        later = [p for p in run.phases if p.index > earlier.index and p.index < last.index]
+        if earlier.counted_mah > CHECK_TOLERANCE_MAH and not any(p.kind == "discharge" for p in later):
+            reasons.append(f"an earlier charge phase (lines {earlier.first_line}-{earlier.last_line},"
+                           f" {_mah(earlier.counted_mah)} mAh) is not counted")
+    return ChargeCheck(counter, integral, tuple(reasons))
+
+
+def discharge_in_name(path: object) -> str | None:
+    """The discharge word in a file's name (not its folders), if any."""
+    name = str(path).replace("\\", "/").rsplit("/", 1)[-1].lower()
+    return next((f"the file name says {w!r}" for w in DISCHARGE_WORDS if w in name), None)
 
 
 @dataclass(frozen=True)
@@ -86,6 +202,7 @@ class ChargeLog:
     runs: tuple[ChargeRun, ...]
     damaged: tuple[tuple[int, str, str], ...] = field(default=())
     records: pd.DataFrame | None = field(default=None, compare=False, repr=False)
+    discharge_evidence: str | None = None
 
     @property
     def lines_damaged(self) -> int:
@@ -97,8 +214,8 @@ class ChargeLog:
 
     @property
     def charged_mah(self) -> float | None:
-        """Charge of the single run; None when there is no charge phase or several runs."""
-        if len(self.runs) != 1:
+        """Charge of the single run; None when there is no charge phase, several runs or a discharge export."""
+        if len(self.runs) != 1 or self.discharge_evidence:
             return None
         return self.runs[0].charged_mah
 
@@ -107,19 +224,29 @@ class ChargeLog:
         return self.runs[-1].end_voltage_v if len(self.runs) == 1 else None
 
     @property
+    def check(self) -> ChargeCheck | None:
+        """The cross-check of the charge this log gives (None when it gives none)."""
+        return check_charge(self.runs[0]) if self.charged_mah is not None else None
+
+    @property
     def charge_status(self) -> str:
         if not self.runs:
             return "no_records"
+        if self.discharge_evidence:
+            return "discharge"
         if len(self.runs) > 1:
             return "multiple_runs"
         return "ok" if self.runs[0].charged_mah is not None else "no_charge_phase"
 
     def charge_for_experiment(self, path: object) -> float:
-        """The mAh for an experiment's charge, or an error naming the file (and runs)."""
+        """The mAh for an experiment's charge, or an error naming the file (and runs, or the evidence)."""
         from hopstudy.errors import HopstudyError
 
         if not self.runs:
-            raise HopstudyError(f"{path}: charger log has no records")
+            raise HopstudyError(f"{path}: {self._no_records_reason()}")
+        if self.discharge_evidence:
+            raise HopstudyError(f"{path}: a discharge log, not a charge ({self.discharge_evidence});"
+                                " never counted as charged mAh")
         if len(self.runs) > 1:
             spans = ", ".join(f"run {r.index} lines {r.first_line}-{r.last_line}" for r in self.runs)
             raise HopstudyError(f"{path}: charger log holds {len(self.runs)} runs ({spans}); one run per experiment")
@@ -130,8 +257,16 @@ class ChargeLog:
             )
         return charged
 
+    def _no_records_reason(self) -> str:
+        if not self.damaged:
+            return "charger log has no records"
+        line, reason, excerpt = self.damaged[0]
+        return (f"none of its {len(self.damaged)} record lines is a good charger record (line {line}: {reason}:"
+                f" {excerpt[:40]!r}); not a charger log this reader knows")
+
     def summary(self) -> dict:
         run = self.runs[0] if len(self.runs) == 1 else None
+        check = self.check
         return {
             "format": self.format, "model": self.model, "channel": self.channel, "cell_slots": self.cell_slots,
             "n_records": self.n_records, "n_runs": len(self.runs), "n_charge_phases": self.n_charge_phases,
@@ -139,7 +274,99 @@ class ChargeLog:
             "charge_end_mah": run.charge_end_mah if run else None,
             "charged_mah": self.charged_mah, "end_voltage_v": self.end_voltage_v,
             "charge_status": self.charge_status,
+            "counter_mah": check.counter_mah if check else None,
+            "integrated_mah": check.integrated_mah if check else None,
+            "flag_reason": check.flag_reason if check else None,
+            "discharge_evidence": self.discharge_evidence,
         }
+
+    def phases_frame(self) -> pd.DataFrame:
+        """One row per phase of every run (what `charge_phases` stores)."""
+        rows = [(r.index, p.index, p.mode, p.kind, p.first_line, p.last_line, p.start_line, p.n_records,
+                 p.start_time_s, p.end_time_s, p.first_count_mah, p.start_mah, p.end_mah, p.integrated_mah,
+                 p.restarted, p.end_voltage_v)
+                for r in self.runs for p in r.phases]
+        frame = pd.DataFrame(rows, columns=list(PHASE_COLUMNS))
+        frame["mode"] = frame["mode"].astype("Int32")
+        return frame
+
+
+PHASE_COLUMNS = ("run", "phase", "mode", "kind", "first_line", "last_line", "start_line", "n_records",
+                 "start_time_s", "end_time_s", "first_count_mah", "start_mah", "end_mah", "integrated_mah",
+                 "restarted", "end_voltage_v")
+
+
+def integrate_mah(time_s: np.ndarray, current_a: np.ndarray) -> float | None:
+    """Current integrated over the record intervals (trapezoids), in mAh; None where it cannot be."""
+    t = np.asarray(time_s, dtype=float)
+    i = np.asarray(current_a, dtype=float)
+    if t.size < 2 or not (np.all(np.isfinite(t)) and np.all(np.isfinite(i))):
+        return None if t.size >= 2 else 0.0
+    return float(np.sum((i[1:] + i[:-1]) * np.diff(t)) / 2.0 / 3.6)
+
+
+def _restart(cap: np.ndarray, current: np.ndarray, time_s: np.ndarray, before: tuple[float, float, float] | None
+             ) -> int | None:
+    """Where the counter restarted at 0 within a phase's first records: the first record near 0 that
+    opens the phase, follows stale copies of the last phase's final count, or is reached by a jump the
+    current cannot explain. `before` is (count, current, time) of the record that precedes the phase,
+    None at a run's start (the run's first phase counts from 0)."""
+    if before is None:
+        return 0
+    for k in range(min(RESTART_SEARCH_RECORDS, cap.size)):
+        prev_cap, prev_i, prev_t = before if k == 0 else (cap[k - 1], current[k - 1], time_s[k - 1])
+        dt = max(time_s[k] - prev_t, 0.0)
+        reach = 2.0 + 2.0 * max(abs(prev_i), abs(current[k])) * dt / 3.6
+        if abs(cap[k]) > reach:
+            continue
+        if k == 0 or bool(np.all(cap[:k] == before[0])) or abs(cap[k] - prev_cap) > reach:
+            return k
+    return None
+
+
+def _counter_drop(line_no: np.ndarray, cap: np.ndarray, current: np.ndarray, time_s: np.ndarray
+                  ) -> tuple[int, float, float] | None:
+    """The first fall of the counter against the current's sign that the current cannot explain."""
+    if cap.size < 2:
+        return None
+    step = np.diff(cap)
+    reach = 2.0 + 2.0 * np.maximum(np.abs(current[1:]), np.abs(current[:-1])) * np.diff(time_s) / 3.6
+    finite = current[np.isfinite(current)]
+    sign = (np.sign(finite.mean()) if finite.size else 0.0) or 1.0
+    bad = np.flatnonzero(sign * step < -reach)
+    if bad.size == 0:
+        return None
+    k = int(bad[0])
+    return int(line_no[k + 1]), float(cap[k]), float(cap[k + 1])
+
+
+def build_phases(line_no: np.ndarray, mode: np.ndarray | None, time_s: np.ndarray, current_a: np.ndarray,
+                 battery_v: np.ndarray, cap: np.ndarray, kind: str = "charge") -> tuple[ChargePhase, ...]:
+    """Split one run's measurement records into phases by mode and find where each phase's counter
+    restarted. `mode` None means one phase of `kind` (a LogView export has no mode)."""
+    n = len(line_no)
+    if n == 0:
+        return ()
+    modes = np.zeros(n, dtype=np.int64) if mode is None else np.asarray(mode, dtype=np.int64)
+    cuts = np.flatnonzero(np.diff(modes) != 0) + 1
+    bounds = np.concatenate([[0], cuts, [n]])
+    out = []
+    for idx, (a, b) in enumerate(pairwise(bounds), start=1):
+        c, i, t = cap[a:b], current_a[a:b], time_s[a:b]
+        before = None if a == 0 else (float(cap[a - 1]), float(current_a[a - 1]), float(time_s[a - 1]))
+        k = _restart(c, i, t, before)
+        restarted = k is not None and a > 0
+        start_mah = 0.0 if k is not None else float(c[0])
+        k = k or 0
+        v = battery_v[b - 1]
+        phase_mode = None if mode is None else int(modes[a])
+        phase_kind = kind if phase_mode is None else MODE_NAMES.get(phase_mode, f"mode {phase_mode}")
+        out.append(ChargePhase(
+            idx, phase_mode, phase_kind, int(line_no[a]), int(line_no[b - 1]), int(line_no[a + k]),
+            int(b - a), float(t[0]), float(t[-1]), float(c[0]), start_mah, float(c[-1]),
+            integrate_mah(t[k:], i[k:]), restarted, None if not np.isfinite(v) else float(v),
+            _counter_drop(line_no[a + k:b], c[k:], i[k:], t[k:])))
+    return tuple(out)
 
 
 def checksum(body: bytes) -> int:
@@ -148,36 +375,6 @@ def checksum(body: bytes) -> int:
     for b in body:
         x ^= b
     return x
-
-
-class _RunBuilder:
-    def __init__(self, index: int, first_line: int):
-        self.index = index
-        self.first_line = first_line
-        self.last_line = first_line
-        self.n_records = 0
-        self.phases = 0
-        self.prev_mode: int | None = None
-        self.prev_capacity = 0.0
-        self.start: float | None = None
-        self.end: float | None = None
-        self.end_v: float | None = None
-
-    def add(self, line_no: int, mode: int, capacity: float, vbat_v: float) -> None:
-        if mode == CHARGE:
-            if self.prev_mode != CHARGE:
-                self.phases += 1
-                self.start = self.prev_capacity if self.prev_mode is not None else 0.0
-            self.end = capacity
-            self.end_v = vbat_v
-        self.prev_mode = mode
-        self.prev_capacity = capacity
-        self.n_records += 1
-        self.last_line = line_no
-
-    def build(self) -> ChargeRun:
-        return ChargeRun(self.index, self.first_line, self.last_line, self.n_records, self.phases,
-                         self.start, self.end, self.end_v, self.prev_capacity)
 
 
 def _split_lines(data: bytes) -> list[bytes]:
@@ -194,8 +391,7 @@ def read_icharger(data: bytes, path: object = "<charger log>") -> ChargeLog:
     channel = None
     cell_slots = None
     damaged: list[tuple[int, str, str]] = []
-    runs: list[ChargeRun] = []
-    run: _RunBuilder | None = None
+    run_index = 0
     prev_time = -1
     n_records = 0
     skipped = 0
@@ -249,7 +445,7 @@ def read_icharger(data: bytes, path: object = "<charger log>") -> ChargeLog:
         if mode in SKIPPED_MODES:
             skipped += 1
             other.append(values)
-            other_at.append((line_no, run.index if run is not None else len(runs) + 1))
+            other_at.append((line_no, max(run_index, 1)))
             continue
         n_fields = len(values) + 1
         if n_fields <= BASE_FIELDS:
@@ -262,19 +458,31 @@ def read_icharger(data: bytes, path: object = "<charger log>") -> ChargeLog:
                             _excerpt(text)))
             continue
         time_ms = values[2]
-        if run is None or time_ms < prev_time:
-            if run is not None:
-                runs.append(run.build())
-            run = _RunBuilder(len(runs) + 1, line_no)
+        if run_index == 0 or time_ms < prev_time:
+            run_index += 1
         prev_time = time_ms
-        run.add(line_no, mode, float(values[8]), values[7] / 1000.0)
         n_records += 1
         good.append(values)
-        good_at.append((line_no, run.index))
-    if run is not None:
-        runs.append(run.build())
-    return ChargeLog("icharger", model, channel, cell_slots, len(lines), n_records, skipped, tuple(runs),
-                     tuple(damaged), _records(good, good_at, other, other_at))
+        good_at.append((line_no, run_index))
+    return ChargeLog("icharger", model, channel, cell_slots, len(lines), n_records, skipped,
+                     _runs(good, good_at), tuple(damaged), _records(good, good_at, other, other_at),
+                     discharge_in_name(path))
+
+
+def _runs(good: list[list[int]], good_at: list[tuple[int, int]]) -> tuple[ChargeRun, ...]:
+    """The runs of the measurement records, each split into phases."""
+    if not good:
+        return ()
+    g = np.array([v[:9] for v in good], dtype=np.int64)
+    at = np.array(good_at, dtype=np.int64)
+    out = []
+    for r in np.unique(at[:, 1]):
+        sel = at[:, 1] == r
+        lines, rec = at[sel, 0], g[sel]
+        phases = build_phases(lines, rec[:, 1], rec[:, 2] / 1000.0, rec[:, 5] / 100.0, rec[:, 7] / 1000.0,
+                              rec[:, 8].astype(float))
+        out.append(ChargeRun(int(r), int(lines[0]), int(lines[-1]), int(sel.sum()), phases, float(rec[-1, 8])))
+    return tuple(out)
 
 
 def _records(good: list[list[int]], good_at: list[tuple[int, int]], other: list[list[int]],

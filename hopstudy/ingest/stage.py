@@ -44,9 +44,28 @@ class FileResult:
 
 
 @dataclass(frozen=True)
+class FlaggedCharge:
+    """A charger log whose charge failed the physical cross-check, with both numbers and the decision in
+    force ('pending' until a person accepts or rejects it)."""
+
+    path: str
+    sha256: str
+    reason: str
+    counter_mah: float | None
+    integrated_mah: float | None
+    decision: str
+
+    def line(self) -> str:
+        counter = "-" if self.counter_mah is None else f"{self.counter_mah:g}"
+        integral = "-" if self.integrated_mah is None else f"{self.integrated_mah:.1f}"
+        return (f"{self.path}: charge flagged ({self.reason}); counter {counter} mAh, integrated {integral} mAh;"
+                f" {self.decision}")
+
+
+@dataclass(frozen=True)
 class IngestReport:
     """Files ingested / unchanged / new versions, damage per file, plan deviations (missing, unplanned,
-    repeated: planned experiments run more than once), warnings."""
+    repeated: planned experiments run more than once), warnings, flagged charges."""
 
     files: tuple[FileResult, ...]
     missing_planned: tuple[str, ...]
@@ -54,6 +73,7 @@ class IngestReport:
     warnings: tuple[str, ...] = field(default=())
     repeated_runs: tuple[str, ...] = field(default=())
     changes: tuple[str, ...] = field(default=())
+    flagged_charges: tuple[FlaggedCharge, ...] = field(default=())
 
     def _paths(self, outcome: str) -> tuple[str, ...]:
         return tuple(f.path for f in self.files if f.outcome == outcome)
@@ -190,6 +210,7 @@ def _store_charger(ctx: _Context, raw: _Raw, log: ChargeLog) -> FileResult:
         ingest_sql.insert_damaged(ctx.wh, raw.sha256, [d[0] for d in log.damaged], [d[1] for d in log.damaged],
                                   [d[2] for d in log.damaged])
         ingest_sql.insert_charge(ctx.wh, raw.sha256, raw.path, log.summary())
+        ingest_sql.insert_charge_phases(ctx.wh, raw.sha256, log.phases_frame())
         ingest_sql.insert_charger_records(ctx.wh, raw.sha256, log.records)
         ingest_sql.relink_experiments(ctx.wh, "charger", raw.path, raw.sha256)
     return FileResult(raw.path, "charger", raw.sha256, outcome, version, log.lines_total, log.lines_damaged)
@@ -197,6 +218,29 @@ def _store_charger(ctx: _Context, raw: _Raw, log: ChargeLog) -> FileResult:
 
 def _charger(ctx: _Context, raw: _Raw) -> FileResult:
     return _unchanged(ctx, raw, "charger") or _store_charger(ctx, raw, parse_charger(raw))
+
+
+def _far_from_storage(log: ChargeLog, protocol: Protocol) -> str | None:
+    """The flag for a charge that ended far from the protocol's storage voltage, if it did."""
+    v, target = log.end_voltage_v, protocol.battery.storage_voltage_v
+    if v is None or abs(v - target) <= protocol.battery.end_voltage_tolerance_v:
+        return None
+    return f"charge ended at {v:.3f} V, far from the {target:g} V storage voltage"
+
+
+def _flagged(ctx: _Context) -> tuple[FlaggedCharge, ...]:
+    """The flagged charges among the charger logs of this ingest, as stored now."""
+    shas = [f.sha256 for f in ctx.done.values() if f.kind == "charger"]
+    if not shas:
+        return ()
+    rows = ingest_sql.current_charge_flags(ctx.wh, shas)
+    rows = rows[rows["flag_reason"].notna()]
+    return tuple(FlaggedCharge(r.path, r.charger_sha256, r.flag_reason, _num(r.counter_mah), _num(r.integrated_mah),
+                               r.decision) for r in rows.itertuples(index=False))
+
+
+def _num(value) -> float | None:
+    return None if value is None or pd.isna(value) else float(value)
 
 
 # -- pot logs ---------------------------------------------------------------------------------
@@ -486,17 +530,16 @@ def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
     frame["conversion_voltage_v"] = protocol.battery.conversion_voltage_v
     frame["storage_voltage_v"] = protocol.battery.storage_voltage_v
     frame["end_voltage_tolerance_v"] = protocol.battery.end_voltage_tolerance_v
-    for log_raw, log in chargers.values():
-        v = log.end_voltage_v
-        if v is not None and abs(v - protocol.battery.storage_voltage_v) > protocol.battery.end_voltage_tolerance_v:
-            ctx.warnings.append(f"{log_raw.path}: charge ended at {v:.3f} V, far from the"
-                                f" {protocol.battery.storage_voltage_v} V storage voltage")
     with ctx.wh.transaction():
         if done:
             ingest_sql.retire_sheet_rows(ctx.wh, raw.sha256)
             outcome, version = "relinked", done.version
         else:
             outcome, version = _begin_version(ctx, raw, "sheet", lines_total, 0)
+        for log_raw, log in chargers.values():
+            far = _far_from_storage(log, protocol)
+            if far:
+                ingest_sql.add_charge_flag(ctx.wh, log_raw.sha256, far)
         if not frame.empty:
             ingest_sql.insert_experiments(ctx.wh, raw.sha256, raw.path, frame)
     return FileResult(raw.path, "sheet", raw.sha256, outcome, version, lines_total, 0)
@@ -549,7 +592,7 @@ def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: s
                             + ", ".join(f"{e} x{n}" for e, n in zip(repeated["experiment_id"], repeated["runs"])))
     changes = describe_changes(before, ingest_sql.experiments_snapshot(wh))
     return IngestReport(tuple(ctx.done.values()), missing, unplanned, tuple(ctx.warnings),
-                        tuple(repeated["experiment_id"]) if len(repeated) else (), changes)
+                        tuple(repeated["experiment_id"]) if len(repeated) else (), changes, _flagged(ctx))
 
 
 _WATCHED = (("date", "date"), ("starts", "starts"), ("jumps", "jumps"), ("duration_min", "duration"),

@@ -18,7 +18,8 @@ from hopstudy.store.db import Warehouse
 if TYPE_CHECKING:
     from hopstudy.ingest.stringpot import PotLog
 
-_DERIVED = ("pot_logs", "charges", "charger_records", "passive_fits", "passive_calibrations", "experiments_raw")
+_DERIVED = ("pot_logs", "charges", "charger_records", "charge_phases", "passive_fits", "passive_calibrations",
+            "experiments_raw")
 
 
 def set_memory_limit(wh: Warehouse, limit: str = "512MB") -> None:
@@ -242,16 +243,60 @@ def current_pot_log(wh: Warehouse, path: str) -> dict | None:
 
 
 def insert_charge(wh: Warehouse, sha256: str, path: str, charge: dict) -> None:
-    """One charger log's summary (its records go to `charger_records`, see `insert_charger_records`)."""
+    """One charger log's summary with its cross-check (its records go to `charger_records`, its phases to
+    `charge_phases`)."""
     if wh.con.execute("SELECT 1 FROM charges WHERE source_sha256 = ? AND path = ? AND status = 'current'",
                       [sha256, path]).fetchone():
         return
     cols = ["format", "model", "channel", "cell_slots", "n_records", "n_runs", "n_charge_phases",
-            "charge_start_mah", "charge_end_mah", "charged_mah", "end_voltage_v", "charge_status"]
+            "charge_start_mah", "charge_end_mah", "charged_mah", "end_voltage_v", "charge_status",
+            "counter_mah", "integrated_mah", "flag_reason", "discharge_evidence"]
     wh.con.execute(
         f"INSERT INTO charges (source_sha256, path, {', '.join(cols)}) VALUES ({', '.join('?' * (len(cols) + 2))})",
         [sha256, path] + [charge[c] for c in cols],
     )
+
+
+def add_charge_flag(wh: Warehouse, sha256: str, reason: str) -> None:
+    """Add a reason to the flag of a current charge (once: a reason already there is not repeated)."""
+    wh.con.execute(
+        "UPDATE charges SET flag_reason = CASE WHEN flag_reason IS NULL THEN ? ELSE flag_reason || '; ' || ? END"
+        " WHERE source_sha256 = ? AND status = 'current' AND (flag_reason IS NULL OR strpos(flag_reason, ?) = 0)",
+        [reason, reason, sha256, reason],
+    )
+
+
+def current_charge_flags(wh: Warehouse, shas: list[str]) -> pd.DataFrame:
+    """path, flag_reason, counter_mah, integrated_mah and the decision in force of these current charges."""
+    return wh.query_df(
+        "SELECT charger_sha256, path, flag_reason, counter_mah, integrated_mah, decision FROM charge_review"
+        " WHERE charger_sha256 IN (SELECT unnest(?::TEXT[])) ORDER BY path", [list(shas)])
+
+
+_PHASE_SCHEMA = pa.schema([
+    ("run", pa.int32()), ("phase", pa.int32()), ("mode", pa.int32()), ("kind", pa.string()),
+    ("first_line", pa.int32()), ("last_line", pa.int32()), ("start_line", pa.int32()), ("n_records", pa.int32()),
+    ("start_time_s", pa.float64()), ("end_time_s", pa.float64()), ("first_count_mah", pa.float64()),
+    ("start_mah", pa.float64()), ("end_mah", pa.float64()), ("integrated_mah", pa.float64()),
+    ("restarted", pa.bool_()), ("end_voltage_v", pa.float64()),
+])
+
+
+def insert_charge_phases(wh: Warehouse, sha256: str, phases: pd.DataFrame) -> None:
+    """The phases of one charger log (one INSERT); bytes already stored are made current again."""
+    if wh.con.execute("SELECT 1 FROM charge_phases WHERE source_sha256 = ? LIMIT 1", [sha256]).fetchone():
+        wh.con.execute("UPDATE charge_phases SET status = 'current' WHERE source_sha256 = ? AND status <> 'current'",
+                       [sha256])
+        return
+    if phases.empty:
+        return
+    table = pa.Table.from_pandas(phases[_PHASE_SCHEMA.names], schema=_PHASE_SCHEMA, preserve_index=False)
+    with wh.registered("_charge_phases", table) as con:
+        con.execute(
+            f"INSERT INTO charge_phases ({', '.join(['source_sha256'] + _PHASE_SCHEMA.names)})"
+            f" SELECT ?, {', '.join(_PHASE_SCHEMA.names)} FROM _charge_phases",
+            [sha256],
+        )
 
 
 _CHARGER_RECORD_SCHEMA = pa.schema([

@@ -112,3 +112,60 @@ def write_logview_csv(path: str | Path, charged_mah: int, *, seed: int, target_v
         rows.append(";".join(c.replace(".", ",") for c in cells))
     Path(path).write_bytes(("\r\n".join(rows) + "\r\n").encode("ascii"))
     return float(f"{curve.pack_v[idx[-1]]:.3f}")
+
+
+@dataclass(frozen=True)
+class PhaseSpec:
+    """One phase of a synthetic charger run: its mode (1 charge, 2 discharge, 4 wait), length, current
+    magnitude, and whether its first record still carries the previous phase's final count."""
+
+    mode: int
+    seconds: int
+    current_a: float
+    stale_first: bool = False
+
+
+def phase_records(phases: list[PhaseSpec], rng: np.random.Generator, *, cells: int = 4,
+                  start_v: float = 15.0) -> tuple[list[tuple[int, int, int, int]], int]:
+    """Per-second (mode, current_10mA, vbat_mV, capacity_mAh) records of consecutive phases, with the
+    charger's counter: it restarts at 0 when a charge or discharge phase starts (a wait phase keeps the
+    last count), and a stale first record repeats the previous phase's final count. Returns the records
+    and the charge put in: the final count of the last charge phase."""
+    out = []
+    count = 0
+    volts = start_v
+    charged = None
+    for n, ph in enumerate(phases):
+        sign = {1: 1, 2: -1}.get(ph.mode, 0)
+        steps = max(int(ph.seconds), 1)
+        amps = np.rint(sign * ph.current_a * (1 + rng.normal(0, 0.01, steps)) * 100).astype(int)
+        first = 1 if ph.stale_first and n > 0 and sign else 0
+        amps[:first] = 0
+        cum = np.concatenate([[0.0], np.cumsum((amps[1:] + amps[:-1]) / 200.0) / 3.6])
+        for k in range(steps):
+            if sign and k >= first:
+                count = int(np.trunc(cum[k] - cum[first]))
+            volts += sign * 0.002
+            out.append((ph.mode, int(amps[k]), round(volts * 1000), count))
+        if ph.mode == 1:
+            charged = count
+    return out, charged
+
+
+def write_icharger_phases(path: str | Path, phases: list[PhaseSpec], *, seed: int, cell_slots: int = 6,
+                          channel: int = 1, crlf: bool = True, cells: int = 4) -> int | None:
+    """Write an OpenFormat log of a run made of `phases` (e.g. a cycle: charge, wait, discharge, wait,
+    charge) with valid checksums and mode-128 records every 120 s; returns the charge the generator put
+    in (None without a charge phase)."""
+    rng = np.random.default_rng(seed)
+    records, charged = phase_records(phases, rng, cells=cells)
+    eol = b"\r\n" if crlf else b"\n"
+    lines = []
+    for k, (mode, amps, vbat, cap) in enumerate(records):
+        cell_mv = [vbat // cells] * cells + [0] * (cell_slots - cells)
+        lines.append(_record([channel, mode, k * 1000, 1, 0, amps, 24000, vbat, cap, 300, 0] + cell_mv))
+        if k and k % 120 == 0:
+            ir = [5] * cells + [0] * (cell_slots - cells)
+            lines.append(_record([channel, 128, k * 1000, sum(ir)] + ir[: cell_slots - 2] + [30]))
+    Path(path).write_bytes(eol.join(lines) + eol)
+    return charged
