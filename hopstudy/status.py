@@ -33,6 +33,16 @@ class StudyStatus:
                        f" {r['passive_calibrations']} passive, {r['pot_logs']} pot; {r.get('charger_records', 0)} charger records),"
                        f" {r['superseded_versions']} superseded;"
                        f" {r['lines_damaged']} of {r['lines_total']} lines damaged in {r['files_with_damage']} files")
+        if "charges" in s:
+            c = s["charges"]
+            out.append(f"charges: {c['current']} current, {c['flagged']} flagged ({c['pending']} pending review,"
+                       f" {c['accepted']} accepted, {c['rejected']} rejected; flagged charges stay out of the energy"
+                       " tables until accepted)")
+            for f in c.get("flagged_charges", []):
+                integral = "-" if f["integrated_mah"] is None else f"{f['integrated_mah']:.1f}"
+                counter = "-" if f["counter_mah"] is None else f"{f['counter_mah']:g}"
+                out.append(f"  {f['decision']}: {f['path']}: {f['flag_reason']} (counter {counter} mAh,"
+                           f" integrated {integral} mAh)")
         if "jumps" in s:
             j = s["jumps"]
             out.append(f"jumps: {j['detected']} detected, {j['flagged']} flagged; {j['pending_review']} pending review,"

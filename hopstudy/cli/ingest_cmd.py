@@ -43,6 +43,12 @@ def ingest(
         out.print(f"changed: {c}", markup=False)
     for w in report.warnings:
         out.print(f"warning: {w}", markup=False)
+    for f in report.flagged_charges:
+        out.print(f"flagged: {f.line()}", markup=False)
+    pending = sum(f.decision == "pending" for f in report.flagged_charges)
+    if pending:
+        out.print(f"{pending} flagged charge(s) excluded until accepted: hopstudy review --list-charges, then"
+                  " --accept-charge PATH --reason TEXT or --reject-charge PATH --reason TEXT", markup=False)
     if report.missing_planned:
         out.print(f"planned but not run: {len(report.missing_planned)} ({', '.join(report.missing_planned[:10])}"
                   f"{', ...' if len(report.missing_planned) > 10 else ''})", markup=False)

@@ -39,6 +39,19 @@ def status_counts(wh: Warehouse) -> dict[str, dict]:
     if wh.has_relation("charger_records"):
         out["raw_files"]["charger_records"] = _one(
             wh, "SELECT count(*) AS n FROM charger_records WHERE status = 'current'")["n"]
+    if wh.has_relation("charge_review"):
+        out["charges"] = _one(wh, """
+            SELECT count(*) AS current, count(*) FILTER (WHERE flag_reason IS NOT NULL) AS flagged,
+                   count(*) FILTER (WHERE decision = 'pending') AS pending,
+                   count(*) FILTER (WHERE decision = 'accepted') AS accepted,
+                   count(*) FILTER (WHERE decision = 'rejected') AS rejected
+            FROM charge_review""")
+        out["charges"]["flagged_charges"] = [
+            {"path": r[0], "sha256": r[1], "flag_reason": r[2], "counter_mah": r[3], "integrated_mah": r[4],
+             "decision": r[5]}
+            for r in wh.con.execute(
+                "SELECT path, charger_sha256, flag_reason, counter_mah, integrated_mah, decision FROM charge_review"
+                " WHERE flag_reason IS NOT NULL ORDER BY decision <> 'pending', path").fetchall()]
     if wh.has_relation("experiments"):
         out["experiments"] = _one(wh, """
             SELECT count(*) AS run,
