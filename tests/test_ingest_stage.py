@@ -301,15 +301,18 @@ def test_cli_ingests_and_reports_errors_in_one_line(tmp_path, protocol):
     assert "ingested    sheet" in res.stdout and "planned but not run: 5" in res.stdout
 
 
-def test_real_charge_log_far_from_storage_voltage_is_flagged_not_excluded(wh, tmp_path, protocol):
+def test_real_charge_log_far_from_storage_voltage_is_flagged_and_excluded_until_accepted(wh, tmp_path, protocol):
     small_plan(wh, protocol)
     name = "dataexplorer__406Duo_4S_1500_A[Charge_0_CH1].txt"
     shutil.copy(fixture_path("charger", "real", name), tmp_path / name)
     sheet = write_sheet(tmp_path / "sheet.csv", [row("D01-E01", mah="", charger_log=name), row("D01-E02", mah=40)])
     rep = ingest_paths(wh, [sheet, passive_csv(tmp_path / "passive.csv")])
-    expected = f"{(tmp_path / name).resolve()}: charge ended at 16.763 V, far from the 15.4 V storage voltage"
-    assert rep.warnings == (expected,)
+    assert rep.warnings == ()
+    assert [(f.path, f.reason, f.counter_mah, f.decision) for f in rep.flagged_charges] == [
+        (str((tmp_path / name).resolve()), "charge ended at 16.763 V, far from the 15.4 V storage voltage", 1117,
+         "pending")]
     got = wh.query_df("SELECT charged_mah, status, note, charger_sha256 FROM experiments ORDER BY line_no")
-    assert got["charged_mah"].tolist() == [1117, 40] and got["status"].tolist() == ["ok", "excluded_nonpositive_charge"]
-    assert got["note"].iloc[0].startswith("charge ended at 16.763 V")
+    assert got["charged_mah"].tolist() == [1117, 40]
+    assert got["status"].tolist() == ["excluded_flagged_charge", "excluded_nonpositive_charge"]
+    assert got["note"].iloc[0].startswith("charge flagged: charge ended at 16.763 V")
     assert got["note"].iloc[1].startswith("corrected charge -46.2") and pd.isna(got["charger_sha256"].iloc[1])

@@ -164,6 +164,14 @@ def _protocol(ctx: _Context) -> Protocol:
     return ctx.protocol
 
 
+def _protocol_or_none(ctx: _Context) -> Protocol | None:
+    """The protocol if one is given or stored (a charger log ingested on its own may have none yet)."""
+    try:
+        return _protocol(ctx)
+    except HopstudyError:
+        return None
+
+
 def _slots(ctx: _Context) -> pd.DataFrame:
     if ctx.slots is None:
         ctx.slots = plan_slots(ctx.wh)
@@ -209,7 +217,12 @@ def _store_charger(ctx: _Context, raw: _Raw, log: ChargeLog) -> FileResult:
         outcome, version = _begin_version(ctx, raw, "charger", log.lines_total, log.lines_damaged)
         ingest_sql.insert_damaged(ctx.wh, raw.sha256, [d[0] for d in log.damaged], [d[1] for d in log.damaged],
                                   [d[2] for d in log.damaged])
-        ingest_sql.insert_charge(ctx.wh, raw.sha256, raw.path, log.summary())
+        summary = log.summary()
+        protocol = _protocol_or_none(ctx)
+        far = _far_from_storage(log, protocol) if protocol is not None and log.check is not None else None
+        if far:
+            summary["flag_reason"] = "; ".join(r for r in (summary["flag_reason"], far) if r)
+        ingest_sql.insert_charge(ctx.wh, raw.sha256, raw.path, summary)
         ingest_sql.insert_charge_phases(ctx.wh, raw.sha256, log.phases_frame())
         ingest_sql.insert_charger_records(ctx.wh, raw.sha256, log.records)
         ingest_sql.relink_experiments(ctx.wh, "charger", raw.path, raw.sha256)

@@ -186,6 +186,15 @@ def _quality_section(wh, known: set[str], tables: dict[str, pd.DataFrame | None]
         "damage_reasons", "Why lines were counted as damaged", report_sql.damage_reasons(wh, known),
         [("kind", "kind", T), ("reason", "reason", T), ("lines", "lines", I), ("files", "files", I)],
         missing="No damaged lines recorded.")
+    flagged = report_sql.flagged_charges(wh, known)
+    charges = build_table(
+        "flagged_charges", "Flagged charges", _relative_paths(flagged)[0] if flagged is not None else None,
+        [("path", "charger log", T), ("flag_reason", "why flagged", T), ("counter_mah", "counter (mAh)", F1),
+         ("integrated_mah", "integrated current (mAh)", F1), ("decision", "decision", T),
+         ("decided_by", "decided by", T)],
+        caption="Charges whose counter and integrated current disagree, that are zero or near zero, or that ended "
+                "far from the storage voltage; they stay out of the energy statistics until accepted "
+                "(hopstudy review --accept-charge).", missing="No flagged charges.", limit=20)
     statuses = report_sql.experiment_status_counts(wh, known)
     exp_status = build_table("experiment_status", "Experiments by energy status", statuses,
                              [("status", "status", T), ("experiments", "experiments", I)],
@@ -224,6 +233,7 @@ def _quality_section(wh, known: set[str], tables: dict[str, pd.DataFrame | None]
                          caption="Jumps entering the height statistics (paper: 185-272 per condition).",
                          missing=NOT_ANALYSED)
     return {"kinds": kinds, "damaged": damaged_table, "reasons": reasons, "experiment_status": exp_status,
+            "charges": charges,
             "decisions": decision_table, "jumps": jump_summary, "several_starts": starts, "accepted_counts": counts}
 
 

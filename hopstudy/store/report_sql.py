@@ -113,6 +113,15 @@ def damage_reasons(wh: Warehouse, known: set[str]) -> pd.DataFrame | None:
         " GROUP BY ALL ORDER BY lines DESC").df()
 
 
+def flagged_charges(wh: Warehouse, known: set[str]) -> pd.DataFrame | None:
+    """The current flagged charges with both numbers and the decision in force, pending first."""
+    if "charge_review" not in known:
+        return None
+    return wh.con.execute(
+        "SELECT path, flag_reason, counter_mah, integrated_mah, decision, coalesce(decided_by, '') AS decided_by"
+        " FROM charge_review WHERE flag_reason IS NOT NULL ORDER BY decision <> 'pending', path").df()
+
+
 def passive_fit(wh: Warehouse, known: set[str]) -> tuple[dict | None, pd.DataFrame | None]:
     """The passive-draw fit in force and the current calibration points behind it."""
     fit = None

@@ -63,3 +63,65 @@ SELECT c.source_sha256 AS charger_sha256, c.path, c.format, c.model, c.charged_m
 FROM charges c
 LEFT JOIN latest l ON l.charger_sha256 = c.source_sha256 AND l.flag_reason = c.flag_reason AND l.rank = 1
 WHERE c.status = 'current';
+
+-- Contract view: as before, and a charge that is flagged stays out of the energy tables until a person
+-- accepts it (status 'excluded_flagged_charge'; 'excluded_rejected_charge' once rejected), with a note
+-- that gives the flag and both numbers. charge_flag / charge_decision say where each row stands.
+CREATE OR REPLACE VIEW experiments AS
+WITH base AS (
+    SELECT e.*,
+           coalesce(c.charged_mah, e.sheet_charged_mah) AS charged_mah,
+           c.source_sha256 AS current_charger_sha256,
+           c.end_voltage_v AS charge_end_voltage_v,
+           r.flag_reason AS charge_flag,
+           r.decision AS charge_decision,
+           r.counter_mah AS charge_counter_mah,
+           r.integrated_mah AS charge_integrated_mah,
+           r.decided_by AS charge_decided_by,
+           r.decision_reason AS charge_decision_reason,
+           f.a_mah + f.b_mah_per_min * e.duration_min AS passive_mah,
+           f.fit_id
+    FROM experiments_raw e
+    LEFT JOIN charges c ON c.path = e.charger_path AND c.status = 'current'
+    LEFT JOIN charge_review r ON r.charger_sha256 = c.source_sha256 AND r.path = c.path
+    LEFT JOIN passive_fit_current f ON TRUE
+), corrected AS (
+    SELECT *, charged_mah - passive_mah AS corrected_mah,
+           coalesce(charge_decision, 'unflagged') IN ('unflagged', 'accepted') AS charge_usable,
+           'counter ' || coalesce(format('{:g}', charge_counter_mah), '-') || ' mAh, integrated '
+               || coalesce(format('{:.1f}', charge_integrated_mah), '-') || ' mAh' AS charge_numbers
+    FROM base
+)
+SELECT experiment_id, condition_id, date, starts, jumps, duration_min, charged_mah, passive_mah,
+       corrected_mah,
+       CASE WHEN status = 'current' AND corrected_mah > 0 AND charge_usable
+            THEN corrected_mah * 3.6 * conversion_voltage_v / jumps END AS joules_per_jump,
+       CASE WHEN status <> 'current' THEN 'stale'
+            WHEN charge_decision = 'pending' THEN 'excluded_flagged_charge'
+            WHEN charge_decision = 'rejected' THEN 'excluded_rejected_charge'
+            WHEN charged_mah IS NULL THEN 'missing_charge'
+            WHEN passive_mah IS NULL THEN 'missing_passive'
+            WHEN corrected_mah <= 0 THEN 'excluded_nonpositive_charge'
+            ELSE 'ok' END AS status,
+       source_sha256,
+       coalesce(current_charger_sha256, charger_sha256) AS charger_sha256,
+       pot_sha256, plan_id, day, slot, unplanned, run, line_no, protocol_id, conversion_voltage_v,
+       fit_id AS passive_fit_id, charge_end_voltage_v,
+       CASE WHEN status <> 'current' THEN 'superseded by a newer version of the sheet'
+            WHEN charge_decision = 'pending' THEN 'charge flagged: ' || charge_flag || ' (' || charge_numbers
+                 || '): excluded until accepted (hopstudy review --accept-charge)'
+            WHEN charge_decision = 'rejected' THEN 'charge rejected by ' || charge_decided_by || ' ('
+                 || charge_decision_reason || '): ' || charge_flag || ' (' || charge_numbers || ')'
+            WHEN charged_mah IS NULL THEN 'no charged_mah on the sheet and no charger log'
+            WHEN passive_mah IS NULL THEN 'no passive-draw calibration ingested yet'
+            WHEN corrected_mah <= 0 THEN 'corrected charge ' || round(corrected_mah, 3)
+                 || ' mAh is not positive: excluded'
+            WHEN charge_decision = 'accepted' THEN 'flagged charge accepted by ' || charge_decided_by || ' ('
+                 || charge_flag || '): ' || charge_decision_reason || ' (' || charge_numbers || ')'
+            WHEN charge_end_voltage_v IS NOT NULL AND storage_voltage_v IS NOT NULL
+                 AND abs(charge_end_voltage_v - storage_voltage_v) > end_voltage_tolerance_v
+            THEN 'charge ended at ' || round(charge_end_voltage_v, 3) || ' V, far from the '
+                 || storage_voltage_v || ' V storage voltage' END AS note,
+       notes,
+       charge_flag, charge_decision
+FROM corrected;
