@@ -64,11 +64,18 @@ FROM charges c
 LEFT JOIN latest l ON l.charger_sha256 = c.source_sha256 AND l.flag_reason = c.flag_reason AND l.rank = 1
 WHERE c.status = 'current';
 
--- Contract view: as before, and a charge that is flagged stays out of the energy tables until a person
--- accepts it (status 'excluded_flagged_charge'; 'excluded_rejected_charge' once rejected), with a note
--- that gives the flag and both numbers. charge_flag / charge_decision say where each row stands.
+-- Contract view (0007's, one row per experiment run of the current inputs) with one more reason to
+-- leave a row out of the energy tables: a charge that is flagged stays out until a person accepts it
+-- (status 'excluded_flagged_charge'; 'excluded_rejected_charge' once rejected), with a note that gives
+-- the flag and both numbers. charge_flag / charge_decision say where each row's charge stands.
 CREATE OR REPLACE VIEW experiments AS
-WITH base AS (
+WITH current_rows AS (
+    SELECT e.* EXCLUDE (run),
+           row_number() OVER (PARTITION BY e.experiment_id
+                              ORDER BY e.date, e.sheet_path, e.line_no, e.source_sha256) AS run
+    FROM experiments_raw e
+    WHERE e.status = 'current'
+), base AS (
     SELECT e.*,
            coalesce(c.charged_mah, e.sheet_charged_mah) AS charged_mah,
            c.source_sha256 AS current_charger_sha256,
@@ -80,8 +87,9 @@ WITH base AS (
            r.decided_by AS charge_decided_by,
            r.decision_reason AS charge_decision_reason,
            f.a_mah + f.b_mah_per_min * e.duration_min AS passive_mah,
-           f.fit_id
-    FROM experiments_raw e
+           f.fit_id,
+           f.source_sha256 AS passive_sha256
+    FROM current_rows e
     LEFT JOIN charges c ON c.path = e.charger_path AND c.status = 'current'
     LEFT JOIN charge_review r ON r.charger_sha256 = c.source_sha256 AND r.path = c.path
     LEFT JOIN passive_fit_current f ON TRUE
@@ -94,10 +102,9 @@ WITH base AS (
 )
 SELECT experiment_id, condition_id, date, starts, jumps, duration_min, charged_mah, passive_mah,
        corrected_mah,
-       CASE WHEN status = 'current' AND corrected_mah > 0 AND charge_usable
+       CASE WHEN corrected_mah > 0 AND charge_usable
             THEN corrected_mah * 3.6 * conversion_voltage_v / jumps END AS joules_per_jump,
-       CASE WHEN status <> 'current' THEN 'stale'
-            WHEN charge_decision = 'pending' THEN 'excluded_flagged_charge'
+       CASE WHEN charge_decision = 'pending' THEN 'excluded_flagged_charge'
             WHEN charge_decision = 'rejected' THEN 'excluded_rejected_charge'
             WHEN charged_mah IS NULL THEN 'missing_charge'
             WHEN passive_mah IS NULL THEN 'missing_passive'
@@ -107,8 +114,7 @@ SELECT experiment_id, condition_id, date, starts, jumps, duration_min, charged_m
        coalesce(current_charger_sha256, charger_sha256) AS charger_sha256,
        pot_sha256, plan_id, day, slot, unplanned, run, line_no, protocol_id, conversion_voltage_v,
        fit_id AS passive_fit_id, charge_end_voltage_v,
-       CASE WHEN status <> 'current' THEN 'superseded by a newer version of the sheet'
-            WHEN charge_decision = 'pending' THEN 'charge flagged: ' || charge_flag || ' (' || charge_numbers
+       CASE WHEN charge_decision = 'pending' THEN 'charge flagged: ' || charge_flag || ' (' || charge_numbers
                  || '): excluded until accepted (hopstudy review --accept-charge)'
             WHEN charge_decision = 'rejected' THEN 'charge rejected by ' || charge_decided_by || ' ('
                  || charge_decision_reason || '): ' || charge_flag || ' (' || charge_numbers || ')'
@@ -123,5 +129,6 @@ SELECT experiment_id, condition_id, date, starts, jumps, duration_min, charged_m
             THEN 'charge ended at ' || round(charge_end_voltage_v, 3) || ' V, far from the '
                  || storage_voltage_v || ' V storage voltage' END AS note,
        notes,
+       sheet_path, charger_path, pot_path, passive_sha256, inputs_sha256,
        charge_flag, charge_decision
 FROM corrected;
