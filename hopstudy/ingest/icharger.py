@@ -1,9 +1,12 @@
 """iCharger / LogView "OpenFormat" charger log reader (raw-formats section 2).
 
 Records `$ch;mode;time_ms;chem;flag;current_10mA;vin_mV;vbat_mV;capacity_mAh;int_t;ext_t;cells...;xor`,
-checksum verified; mode-128/130 records are kept as records but never read for capacity; the mAh
-put back is the capacity at the end of the last charge phase minus where that phase began (0 when it
-opens the run). Every good record is returned in `ChargeLog.records` (one row per record, line order).
+checksum verified; mode-128/130 records are kept as records but never read for capacity. A run is
+split into phases by mode; the charger restarts its counter at 0 when a phase starts and the first
+record of a phase may still carry the previous phase's final count, so each phase is measured from
+where its counter restarted. The mAh put back is the end of the last charge phase minus that start;
+it is cross-checked against the current integrated over the same span (`check_charge`). Every good
+record is returned in `ChargeLog.records` (one row per record, line order).
 """
 
 from __future__ import annotations
