@@ -404,8 +404,9 @@ def test_a_changed_linked_log_is_a_new_version_when_the_sheet_is_ingested_again(
         rep = ingest_paths(wh, [lab.sheet], protocol=PROTOCOL)
         outcomes = {Path(f.path).name: f.outcome for f in rep.files if f.outcome != "unchanged"}
         assert outcomes == {"sheet.csv": "relinked", pot.name: "new_version"}
-        assert rep.changes == (f"{row['experiment_id']}: pot log replaced (run `hopstudy jumps`: only jumps whose"
-                               " samples changed go back to pending)",)
+        said = (f"{row['experiment_id']}: pot log replaced (run `hopstudy jumps`: only jumps whose samples changed"
+                " go back to pending)")
+        assert rep.changes == (said,)
         cur = wh.query_df("SELECT pot_sha256 FROM experiments WHERE experiment_id = ?", [row["experiment_id"]])
         assert cur["pot_sha256"].tolist() == [next(f.sha256 for f in rep.files if f.kind == "pot")]
         versions = wh.query_df("SELECT version, status, pot_sha256 FROM experiment_versions WHERE experiment_id = ?"
