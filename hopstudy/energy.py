@@ -40,7 +40,10 @@ class PassiveFit:
 
 def fit_passive(durations_min, charged_mah, *, at_duration_min: float, min_points: int = 3,
                 min_r_squared: float = 0.95, source: object = "<passive>", level: float = 0.95) -> PassiveFit:
-    """Least-squares line through the calibration points; refuses a fit that would be a guess."""
+    """Least-squares line through the calibration points; refuses a fit that would be a guess, or
+    one that is not finite or predicts a passive draw outside the plausible charge range."""
+    from hopstudy.ingest.fields import CHARGED_MAH  # here: the ingest package imports this module
+
     x = np.asarray(durations_min, dtype=float)
     y = np.asarray(charged_mah, dtype=float)
     n = int(x.size)
@@ -56,11 +59,17 @@ def fit_passive(durations_min, charged_mah, *, at_duration_min: float, min_point
     sse = float((resid ** 2).sum())
     sst = float(((y - ym) ** 2).sum())
     r2 = 1.0 if sst == 0 else 1.0 - sse / sst
-    if r2 < min_r_squared:
+    if not all(math.isfinite(v) for v in (a, b, r2, sse)):
+        raise HopstudyError(f"{source}: passive-draw fit is not finite (a = {a:g}, b = {b:g}, R^2 = {r2:g});"
+                            " check the calibration points")
+    if not r2 >= min_r_squared:  # written so that NaN fails
         raise HopstudyError(
             f"{source}: passive-draw fit R^2 = {r2:.4f} is below the protocol's floor {min_r_squared}"
         )
     at = float(a + b * at_duration_min)
+    if not CHARGED_MAH.holds(at):
+        raise HopstudyError(f"{source}: passive-draw fit predicts {at:g} mAh at {at_duration_min:g} min, which no"
+                            f" passive draw can be ({CHARGED_MAH.low:g}-{CHARGED_MAH.high:g} mAh)")
     se_a = se_b = lo = hi = None
     if n > 2:
         s2 = sse / (n - 2)
@@ -73,7 +82,10 @@ def fit_passive(durations_min, charged_mah, *, at_duration_min: float, min_point
 
 
 def joules_per_jump(corrected_mah: float, voltage_v: float, jumps: int) -> float | None:
-    """Energy per jump; None for a corrected charge at or below zero (the experiment is excluded)."""
-    if corrected_mah <= 0:
+    """Energy per jump; None for a corrected charge at or below zero (the experiment is excluded).
+    A charge, voltage or jump count that is not a finite positive number is an error, never an energy."""
+    if not all(math.isfinite(v) for v in (corrected_mah, voltage_v, jumps)) or not (voltage_v > 0 and jumps > 0):
+        raise HopstudyError(f"no energy from {corrected_mah!r} mAh at {voltage_v!r} V over {jumps!r} jumps")
+    if not corrected_mah > 0:
         return None
     return corrected_mah * COULOMBS_PER_MAH * voltage_v / jumps

@@ -17,9 +17,14 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from hopstudy import userfiles
 from hopstudy.errors import HopstudyError
 
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+# Each condition needs its own experiments (the paper: 24 conditions x 10 x 12 min); a design far
+# beyond these is a typing accident, and checking it would list conditions by the million.
+MAX_LEVELS = 100
+MAX_CONDITIONS = 1000
 
 
 class _Strict(BaseModel):
@@ -65,9 +70,19 @@ class Factors(_Strict):
     @field_validator("foot_radius_m", "extension_gains", "ad_gains")
     @classmethod
     def _distinct(cls, values: list[float]) -> list[float]:
+        if len(values) > MAX_LEVELS:
+            raise ValueError(f"{len(values)} levels; a factor may have at most {MAX_LEVELS}")
         if len(set(values)) != len(values):
-            raise ValueError(f"repeated level in {values}")
+            shown = f"{values}" if len(values) <= 20 else f"{values[:20]} ..."
+            raise ValueError(f"repeated level in {shown}")
         return values
+
+    @model_validator(mode="after")
+    def _size(self) -> Factors:
+        n = len(self.foot_radius_m) * len(self.extension_gains) * (len(self.ad_gains) + int(self.include_ce))
+        if n > MAX_CONDITIONS:
+            raise ValueError(f"the design has {n} conditions; at most {MAX_CONDITIONS} (each needs its own experiments)")
+        return self
 
 
 class StiffnessConversion(_Strict):
@@ -285,6 +300,7 @@ class Protocol(_Strict):
 
     def conditions(self) -> list[Condition]:
         """Every condition, in study order (foot, then extension gain, then CE before AD gains)."""
+        sha256, protocol_id = self.sha256, self.protocol_id  # hashed once, not once per condition
         out = []
         for foot in self.foot_sequence():
             for gain in self.gain_sequence():
@@ -295,8 +311,8 @@ class Protocol(_Strict):
                     code = f"R{_fmt(foot * 1000)}-G{_fmt(gain)}-" + ("CE" if ad is None else f"AD{_fmt(ad)}")
                     out.append(
                         Condition(
-                            protocol_id=self.protocol_id,
-                            condition_id=f"{self.sha256[:8]}:{code}",
+                            protocol_id=protocol_id,
+                            condition_id=f"{sha256[:8]}:{code}",
                             code=code,
                             foot_radius_m=foot,
                             extension_gain=gain,
@@ -323,6 +339,8 @@ def parse_protocol(text: str, source: str = "<protocol>") -> Protocol:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise HopstudyError(f"{source}: not valid TOML: {exc}") from exc
+    except RecursionError:
+        raise HopstudyError(f"{source}: not a protocol: tables or arrays nested too deeply to read") from None
     try:
         return Protocol.model_validate(data)
     except ValidationError as exc:
@@ -338,15 +356,17 @@ def parse_protocol(text: str, source: str = "<protocol>") -> Protocol:
 
 
 def load_protocol(path: str | Path) -> Protocol:
-    """Read and validate a protocol file."""
+    """Read and validate a protocol file (a regular file of at most 1 MiB of UTF-8 text)."""
     p = Path(path)
+    data = userfiles.read_bytes(p, "protocol")
     try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise HopstudyError(f"{p}: cannot read protocol: {exc.strerror}") from exc
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise HopstudyError(f"{p}:{line}: protocol is not UTF-8 text") from None
     return parse_protocol(text, str(p))
 
 
 def protocol_text_sha256(path: str | Path) -> str:
     """SHA-256 of the file's bytes (provenance of the file itself, beside the content version)."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    return hashlib.sha256(userfiles.read_bytes(path, "protocol")).hexdigest()

@@ -143,8 +143,9 @@ def test_every_reader_survives_arbitrary_bytes(data):
 
 @FUZZ
 @given(st.lists(st.tuples(st.integers(1, 3), st.integers(1, 40), st.floats(1, 120), st.text(
-    alphabet="abc ,\"\n", max_size=12)), min_size=1, max_size=15))
+    alphabet="abc ,\"", max_size=12)), min_size=1, max_size=15))
 def test_sheet_reader_returns_every_valid_row(rows):
+    """Quotes and commas in notes round-trip (a line break in a cell is refused: see test_hostile_input)."""
     import csv
     import io
     buf = io.StringIO()

@@ -57,7 +57,8 @@ def lab(study, tmp_path):
 
 
 def sheet_rows(sheet: Path) -> tuple[list[str], list[dict]]:
-    """The sheet's rows with charger_log and pot_log made absolute (so a copy elsewhere names the same files)."""
+    """The sheet's rows with charger_log and pot_log made absolute (so a copy elsewhere names the same files,
+    ingested with the study's raw folder as --raw-root)."""
     with open(sheet, newline="", encoding="utf-8") as fh:
         reader = csv.DictReader(fh)
         rows = list(reader)
@@ -88,7 +89,8 @@ def test_copied_sheet_is_the_same_runs_skipped_with_a_warning_and_changes_no_cou
     copy = write_rows(tmp_path / "sheet-copy.csv", columns, rows)
     with Warehouse.open(lab["db"]) as wh:
         before, hash_before = experiment_counts(wh), input_hash(wh)
-    res = run_cli("ingest", str(copy), "--warehouse", str(lab["db"]), cwd=tmp_path)
+    res = run_cli("ingest", str(copy), "--raw-root", str(lab["truth"].out_dir), "--warehouse", str(lab["db"]),
+                  cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     first = rows[0]["experiment_id"]
     assert (f"warning: {copy.resolve()}:2: {first} skipped: already ingested from {sheet.resolve()} line 2"
@@ -97,7 +99,7 @@ def test_copied_sheet_is_the_same_runs_skipped_with_a_warning_and_changes_no_cou
     with Warehouse.open(lab["db"]) as wh:
         assert experiment_counts(wh) == before and input_hash(wh) == hash_before and not analysis_is_stale(wh)
         assert "repeated" not in set(plan_vs_actual(wh)["status"])
-        again = ingest_paths(wh, [copy])
+        again = ingest_paths(wh, [copy], raw_root=lab["truth"].out_dir)
         assert again.unchanged == (str(copy.resolve()),) and experiment_counts(wh) == before
 
 
@@ -111,7 +113,7 @@ def test_filled_in_run_sheet_after_the_sheet_counts_each_run_once(lab, tmp_path)
     path = write_rows(tmp_path / "run-sheet.csv", list(template[0].keys()), filled)
     with Warehouse.open(lab["db"]) as wh:
         before = experiment_counts(wh)
-        rep = ingest_paths(wh, [path])
+        rep = ingest_paths(wh, [path], raw_root=lab["truth"].out_dir)
         assert sum("skipped: already ingested from" in w for w in rep.warnings) == 30
         assert experiment_counts(wh) == before and not analysis_is_stale(wh) and rep.repeated_runs == ()
 
@@ -124,12 +126,13 @@ def test_charger_log_backing_another_sheets_run_is_an_error_and_writes_nothing(l
     with Warehouse.open(lab["db"]) as wh:
         before = counts(wh)
         with pytest.raises(HopstudyError) as err:
-            ingest_paths(wh, [other])
+            ingest_paths(wh, [other], raw_root=lab["truth"].out_dir)
         assert str(err.value) == (f"{other.resolve()}:2: {backed['experiment_id']}: charger log {backed['charger_log']}"
                                   f" already backs experiment {backed['experiment_id']} ({sheet.resolve()} line"
                                   f" {line}); one charger log per experiment run")
         assert counts(wh) == before
-    res = run_cli("ingest", str(other), "--warehouse", str(lab["db"]), cwd=tmp_path)
+    res = run_cli("ingest", str(other), "--raw-root", str(lab["truth"].out_dir), "--warehouse", str(lab["db"]),
+                  cwd=tmp_path)
     assert res.returncode == 1 and res.stderr.strip() == f"error: {err.value}"
 
 
@@ -151,7 +154,8 @@ def test_genuine_repeat_is_ingested_and_reported_as_repeated(lab, tmp_path):
     columns, rows = sheet_rows(lab["truth"].sheet_path)
     again = rows[3] | {"date": "2021-06-01", "charger_log": "", "pot_log": "", "charged_mah": "123.4"}
     extra = write_rows(tmp_path / "extra.csv", columns, [again])
-    res = run_cli("ingest", str(extra), "--warehouse", str(lab["db"]), cwd=tmp_path)
+    res = run_cli("ingest", str(extra), "--raw-root", str(lab["truth"].out_dir), "--warehouse", str(lab["db"]),
+                  cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     exp = again["experiment_id"]
     assert f"warning: repeated runs (each counted): {exp} x2" in res.stdout
@@ -162,7 +166,7 @@ def test_genuine_repeat_is_ingested_and_reported_as_repeated(lab, tmp_path):
         assert wh.con.execute("SELECT list(run ORDER BY run) FROM experiments WHERE experiment_id = ?",
                               [exp]).fetchone()[0] == [1, 2]
         assert analysis_is_stale(wh)
-        assert ingest_paths(wh, [extra]).repeated_runs == (exp,)
+        assert ingest_paths(wh, [extra], raw_root=lab["truth"].out_dir).repeated_runs == (exp,)
 
 
 # -- 2. a superseded pot log's jumps go stale in the same transaction ---------------------------

@@ -77,7 +77,7 @@ def test_mode_column_may_be_absent():
     ("# something else\n", ":1: not a string-pot log"),
     (HEADER.replace("# counts_per_m: 6826.67\n", "") + "seq,t_ms,counts,mode\n", "no '# counts_per_m:'"),
     (HEADER + "a,b,c\n", ":8: expected the column line"),
-    (HEADER.replace("6826.67", "many") + "seq,t_ms,counts\n", ":5: header counts_per_m is not a number"),
+    (HEADER.replace("6826.67", "many") + "seq,t_ms,counts\n", ":5: header counts_per_m 'many' is not a number"),
 ])
 def test_bad_header_is_one_error_naming_file_and_line(text, needle):
     with pytest.raises(HopstudyError, match=needle):

@@ -20,11 +20,22 @@ def ingest(
     protocol: Annotated[
         Path | None, typer.Option("--protocol", help="Protocol file (default: the stored plan's protocol).")
     ] = None,
+    raw_root: Annotated[
+        Path | None,
+        typer.Option("--raw-root", help="Folder the charger_log and pot_log paths of sheets and calibrations may"
+                     " lie in, besides the folder of the file naming them (default: that folder only)."),
+    ] = None,
     warehouse: WarehouseOpt = None,
 ) -> None:
     """Ingest raw files into the warehouse, one transaction per file; the same bytes again change nothing.
 
+    Only regular files are read (a FIFO, device or folder is refused before it is opened), each kind
+    under a size limit. The charger_log and pot_log a sheet or calibration names must resolve, links
+    followed, inside the folder tree of that sheet (or of --raw-root); anything else is refused.
+
     Example: hopstudy ingest raw/2021-03/sheet.csv raw/2021-03/passive.csv
+
+    Example: hopstudy ingest raw/2021-03/sheet.csv --raw-root raw   (its logs may lie anywhere under raw/)
     """
     from hopstudy.ingest.stage import ingest_paths
     from hopstudy.protocol import load_protocol
@@ -33,7 +44,7 @@ def ingest(
     def run():
         proto = load_protocol(protocol) if protocol else None
         with Warehouse.open(warehouse) as wh:
-            return ingest_paths(wh, paths, kind=kind, experiment_id=experiment, protocol=proto)
+            return ingest_paths(wh, paths, kind=kind, experiment_id=experiment, protocol=proto, raw_root=raw_root)
 
     report = stage(run)
     for f in report.files:

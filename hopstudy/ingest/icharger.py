@@ -128,7 +128,9 @@ class ChargeLog:
             raise HopstudyError(
                 f"{path}: charger log has no charge phase (mode 1); a discharge log is not an experiment's charge"
             )
-        return charged
+        from hopstudy.ingest import fields
+
+        return fields.check(charged, fields.CHARGED_MAH, "charged mAh", path, None)
 
     def summary(self) -> dict:
         run = self.runs[0] if len(self.runs) == 1 else None

@@ -14,6 +14,7 @@ import re
 import numpy as np
 
 from hopstudy.errors import HopstudyError
+from hopstudy.ingest import fields
 from hopstudy.ingest.icharger import ChargeLog, ChargeRun, records_frame
 
 _UNIT = re.compile(r"\[([^\]]*)\]")
@@ -30,10 +31,17 @@ def decode_text(data: bytes) -> str:
         return data.decode("latin-1")
 
 
-def _number(text: str) -> float:
-    value = float(text.strip().replace(",", "."))
-    if not math.isfinite(value):
+class _OutOfRange(ValueError):
+    pass
+
+
+def _number(text: str, rng: fields.Range) -> float:
+    """A plain decimal (comma or point) inside the column's plausible range (`fields`), else ValueError."""
+    value = fields.decimal(text, decimal_comma=True)
+    if value is None:
         raise ValueError(text)
+    if not rng.holds(value):
+        raise _OutOfRange(text)
     return value
 
 
@@ -76,12 +84,13 @@ def read_logview_csv(data: bytes, path: object = "<logview csv>") -> ChargeLog:
             damaged.append((idx, f"{len(parts)} fields, the header has {len(header)}", text[:80]))
             continue
         try:
-            value = _number(parts[cap])
-            voltage = _number(parts[volt]) if volt is not None else None
-            time_s = _number(parts[time_col]) if time_col is not None else nan
-            current = _number(parts[amp_col]) if amp_col is not None else nan
-        except ValueError:
-            damaged.append((idx, "a field that is not a number", text[:80]))
+            value = _number(parts[cap], fields.CHARGER_CAPACITY_MAH)
+            voltage = _number(parts[volt], fields.CHARGER_VOLTAGE_V) if volt is not None else None
+            time_s = _number(parts[time_col], fields.CHARGER_TIME_S) if time_col is not None else nan
+            current = _number(parts[amp_col], fields.CHARGER_CURRENT_A) if amp_col is not None else nan
+        except ValueError as exc:
+            why = "a value out of range" if isinstance(exc, _OutOfRange) else "a field that is not a number"
+            damaged.append((idx, why, text[:80]))
             continue
         first_line = idx if first_line is None else first_line
         last_line = idx

@@ -8,7 +8,8 @@ from __future__ import annotations
 import pandas as pd
 
 from hopstudy.errors import HopstudyError
-from hopstudy.ingest.sheet import read_table, to_date, to_float
+from hopstudy.ingest import fields
+from hopstudy.ingest.sheet import read_table, to_date
 
 PASSIVE_REQUIRED = ("date", "duration_min")
 
@@ -30,8 +31,8 @@ def read_passive(data: bytes, path: object = "<passive>") -> tuple[pd.DataFrame,
         out.append({
             "line_no": line,
             "date": to_date(row["date"], path, line),
-            "duration_min": to_float(row["duration_min"], "duration_min", path, line, positive=True),
-            "charged_mah": to_float(charged, "charged_mah", path, line) if charged else None,
+            "duration_min": fields.number(row["duration_min"], fields.DURATION_MIN, "duration_min", path, line),
+            "charged_mah": fields.number(charged, fields.CHARGED_MAH, "charged_mah", path, line) if charged else None,
             "charger_log": log,
             "notes": row.get("notes", "") or None,
         })

@@ -1,7 +1,7 @@
 """Experiment sheet reader (raw-formats section 1), and the CSV helpers the calibration reader shares.
 
 Sheets are small hand-written files: a bad row is an error naming the file, line and reason (nothing
-is guessed). Extra columns are accepted (the plan's run sheet adds condition columns); a run-sheet
+is guessed); every row is one line, and numbers and ids are checked against `fields`. Extra columns are accepted (the plan's run sheet adds condition columns); a run-sheet
 row that was never filled in (only the id and plan columns) is a planned experiment not yet run.
 """
 
@@ -9,17 +9,17 @@ from __future__ import annotations
 
 import csv
 import datetime as dt
-import io
-import math
 from dataclasses import dataclass
 
 import pandas as pd
 
 from hopstudy.errors import HopstudyError
+from hopstudy.ingest import fields
 
 SHEET_REQUIRED = ("experiment_id", "date", "starts", "jumps", "duration_min")
 SHEET_RUN_FIELDS = ("date", "charged_mah", "charger_log", "pot_log", "starts", "jumps", "duration_min")
 CONDITION_COLUMNS = ("code", "foot_radius_m", "extension_gain", "controller", "ad_gain")
+_CONDITION_RANGES = {"foot_radius_m": fields.FOOT_RADIUS_M, "extension_gain": fields.GAIN, "ad_gain": fields.GAIN}
 _YES = {"yes", "y", "true", "1"}
 _NO = {"no", "n", "false", "0"}
 
@@ -43,62 +43,57 @@ def decode_csv(data: bytes, path: object) -> str:
         raise HopstudyError(f"{path}:{line}: not UTF-8 text") from None
 
 
-def read_table(data: bytes, path: object) -> Table:
-    text = decode_csv(data, path)
-    reader = csv.reader(io.StringIO(text, newline=""))
+def _fields(line: str, path: object, line_no: int) -> list[str]:
+    """The fields of one physical line; a quote left open or text after a closing quote is an error
+    (a row never runs on into the next line, so no row can swallow the ones after it)."""
     try:
-        header = next(reader)
-    except StopIteration:
-        raise HopstudyError(f"{path}:1: empty file (a header row is required)") from None
+        record = next(csv.reader([line.removesuffix("\r")], strict=True), [])
     except csv.Error as exc:
-        raise HopstudyError(f"{path}:1: {exc}") from None
-    columns = tuple(h.strip() for h in header)
+        text = str(exc)
+        if "unexpected end of data" in text:
+            why = "unbalanced quote: a quoted field has no closing quote on this line"
+        elif "expected after" in text:
+            why = "text after a closing quote (a quoted field must be the whole field)"
+        else:
+            why = text
+        raise HopstudyError(f"{path}:{line_no}: {why}") from None
+    return record
+
+
+def read_table(data: bytes, path: object) -> Table:
+    """The header and the rows, strictly: each row one line with exactly the header's fields. An
+    unbalanced quote, a row with too few or too many fields, or a last row with no line end (a
+    truncated file) is an error naming its line; nothing is padded, merged or guessed."""
+    text = decode_csv(data, path)
+    lines = text.split("\n")
+    ended = lines[-1] == ""
+    if ended:
+        lines.pop()
+    if not lines or not lines[0].strip():
+        raise HopstudyError(f"{path}:1: empty file (a header row is required)")
+    columns = tuple(h.strip() for h in _fields(lines[0], path, 1))
     if len(set(columns)) != len(columns):
         raise HopstudyError(f"{path}:1: repeated column names in the header")
     rows = []
-    start = reader.line_num + 1
-    try:
-        for record in reader:
-            line = start
-            start = reader.line_num + 1
-            if not any(v.strip() for v in record):
-                continue
-            if len(record) > len(columns):
-                raise HopstudyError(f"{path}:{line}: {len(record)} fields, the header has {len(columns)}")
-            record = record + [""] * (len(columns) - len(record))
-            rows.append((line, {c: v.strip() for c, v in zip(columns, record)}))
-    except csv.Error as exc:
-        raise HopstudyError(f"{path}:{start}: {exc}") from None
-    lines_total = text.count("\n") + (0 if text.endswith("\n") or not text else 1)
-    return Table(columns, tuple(rows), lines_total)
+    for line, raw in enumerate(lines[1:], start=2):
+        if not raw.strip():
+            continue
+        record = _fields(raw, path, line)
+        if line == len(lines) and not ended:
+            raise HopstudyError(f"{path}:{line}: the last row has no line end (is the file truncated?); end the"
+                                " file with a line break if the row is complete")
+        if len(record) != len(columns):
+            raise HopstudyError(f"{path}:{line}: {len(record)} fields, the header has {len(columns)}")
+        if not any(v.strip() for v in record):
+            continue
+        rows.append((line, {c: v.strip() for c, v in zip(columns, record)}))
+    return Table(columns, tuple(rows), len(lines))
 
 
 def _require(table: Table, needed: tuple[str, ...], path: object, what: str) -> None:
     missing = [c for c in needed if c not in table.columns]
     if missing:
         raise HopstudyError(f"{path}:1: {what} header lacks column(s) {', '.join(missing)}")
-
-
-def to_float(value: str, name: str, path: object, line: int, *, positive: bool = False) -> float:
-    try:
-        out = float(value)
-    except ValueError:
-        raise HopstudyError(f"{path}:{line}: {name} {value!r} is not a number") from None
-    if not math.isfinite(out):
-        raise HopstudyError(f"{path}:{line}: {name} {value!r} is not a finite number")
-    if positive and out <= 0:
-        raise HopstudyError(f"{path}:{line}: {name} must be positive, got {value}")
-    return out
-
-
-def to_int(value: str, name: str, path: object, line: int, minimum: int) -> int:
-    try:
-        out = int(value)
-    except ValueError:
-        raise HopstudyError(f"{path}:{line}: {name} {value!r} is not a whole number") from None
-    if out < minimum:
-        raise HopstudyError(f"{path}:{line}: {name} must be at least {minimum}, got {out}")
-    return out
 
 
 def to_date(value: str, path: object, line: int) -> dt.date:
@@ -128,6 +123,7 @@ def read_sheet(data: bytes, path: object = "<sheet>") -> tuple[pd.DataFrame, int
         exp = row["experiment_id"]
         if not exp:
             raise HopstudyError(f"{path}:{line}: experiment_id is empty")
+        fields.experiment_id(exp, path, line)
         if not any(row.get(c, "") for c in SHEET_RUN_FIELDS):
             continue
         for c in SHEET_REQUIRED[1:]:
@@ -138,10 +134,11 @@ def read_sheet(data: bytes, path: object = "<sheet>") -> tuple[pd.DataFrame, int
             "line_no": line,
             "experiment_id": exp,
             "date": to_date(row["date"], path, line),
-            "starts": to_int(row["starts"], "starts", path, line, 1),
-            "jumps": to_int(row["jumps"], "jumps", path, line, 1),
-            "duration_min": to_float(row["duration_min"], "duration_min", path, line, positive=True),
-            "sheet_charged_mah": to_float(charged, "charged_mah", path, line) if charged else None,
+            "starts": fields.whole(row["starts"], fields.STARTS, "starts", path, line),
+            "jumps": fields.whole(row["jumps"], fields.JUMPS, "jumps", path, line),
+            "duration_min": fields.number(row["duration_min"], fields.DURATION_MIN, "duration_min", path, line),
+            "sheet_charged_mah": fields.number(charged, fields.CHARGED_MAH, "charged_mah", path, line)
+            if charged else None,
             "charger_log": row.get("charger_log", "") or None,
             "pot_log": row.get("pot_log", "") or None,
             "rail_ok": to_bool(row.get("rail_ok", ""), "rail_ok", path, line),
@@ -151,8 +148,8 @@ def read_sheet(data: bytes, path: object = "<sheet>") -> tuple[pd.DataFrame, int
         rec["unplanned"] = (rec["notes"] or "").lower().startswith("unplanned:")
         for c in CONDITION_COLUMNS:
             value = row.get(c, "")
-            if c in ("foot_radius_m", "extension_gain", "ad_gain"):
-                rec[f"sheet_{c}"] = to_float(value, c, path, line) if value else None
+            if c in _CONDITION_RANGES:
+                rec[f"sheet_{c}"] = fields.number(value, _CONDITION_RANGES[c], c, path, line) if value else None
             else:
                 rec[f"sheet_{c}"] = value or None
         out.append(rec)

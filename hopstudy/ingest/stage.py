@@ -8,13 +8,18 @@ are a new version, and what derived from the old version is marked stale (never 
 from __future__ import annotations
 
 import hashlib
+import os
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import duckdb
 import pandas as pd
 
+from hopstudy import userfiles
 from hopstudy.energy import fit_passive
 from hopstudy.errors import HopstudyError
+from hopstudy.ingest import fields
 from hopstudy.ingest.detect import check_kind, detect_kind
 from hopstudy.ingest.icharger import ChargeLog, read_icharger
 from hopstudy.ingest.logview_csv import decode_text, looks_like_logview, read_logview_csv
@@ -84,6 +89,7 @@ class _Context:
     done: dict[str, FileResult] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     slots: pd.DataFrame | None = None
+    raw_root: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -93,38 +99,53 @@ class _Raw:
     sha256: str
 
 
-def _read(path: Path) -> _Raw:
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise HopstudyError(f"{path}: cannot read: {exc.strerror}") from None
-    return _Raw(str(path.resolve()), data, hashlib.sha256(data).hexdigest())
+def _read(path: Path, kind: str) -> _Raw:
+    """A raw file's bytes and hash: a regular file within the kind's size limit, checked before reading."""
+    data = userfiles.read_bytes(path, kind)
+    return _Raw(str(userfiles.resolved(path)), data, hashlib.sha256(data).hexdigest())
 
 
 def _peek_pot(path: Path, experiment_id: str) -> tuple[str, str]:
     """Check a pot log's header against its sheet row and hash it, without keeping its bytes."""
-    digest = hashlib.sha256()
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(1 << 16)
-            digest.update(head)
-            for chunk in iter(lambda: fh.read(1 << 22), b""):
-                digest.update(chunk)
-    except OSError as exc:
-        raise HopstudyError(f"{path}: cannot read: {exc.strerror}") from None
-    parse_header(head, path.resolve(), experiment_id)
-    return str(path.resolve()), digest.hexdigest()
+    head, sha256 = userfiles.head_and_sha256(path, "pot", 1 << 16)
+    where = userfiles.resolved(path)
+    parse_header(head, where, experiment_id)
+    return str(where), sha256
 
 
-def _expand(paths: list[Path]) -> list[Path]:
+def _linked(ctx: _Context, raw: _Raw, row, column: str) -> Path:
+    """The file a sheet or calibration row names in `column` (charger_log, pot_log): relative to that
+    file's folder, and, links followed, inside that folder's tree or the --raw-root folder; anything
+    else is refused by name before it is read."""
+    value = str(row[column])
+    target = userfiles.resolved(Path(raw.path).parent / value)
+    roots = [Path(raw.path).parent] + ([ctx.raw_root] if ctx.raw_root is not None else [])
+    if not any(target.is_relative_to(root) for root in roots):
+        allowed = " or ".join(str(r) for r in roots)
+        raise HopstudyError(f"{raw.path}:{row['line_no']}: {column} {value!r} is {target}, outside the raw folder"
+                            f" {allowed}; raw files must lie inside it (or name a wider folder with --raw-root)")
+    return target
+
+
+def _expand(paths: list[Path], warnings: list[str]) -> list[Path]:
+    """Files named, and the regular files inside folders named (hidden ones skipped); anything that is
+    not a regular file inside a folder is skipped with a warning, one named directly is refused."""
     out = []
     for p in paths:
-        if p.is_dir():
-            out.extend(sorted(q for q in p.rglob("*") if q.is_file() and not q.name.startswith(".")))
-        elif p.exists():
+        try:
+            is_dir = stat.S_ISDIR(os.stat(p).st_mode)
+        except OSError as exc:
+            raise HopstudyError(f"{p}: cannot read: {userfiles.os_reason(exc)}") from None
+        if not is_dir:
             out.append(p)
-        else:
-            raise HopstudyError(f"{p}: no such file")
+            continue
+        for q in sorted(p.rglob("*")):
+            if q.name.startswith(".") or q.is_dir():
+                continue
+            if q.is_file():
+                out.append(q)
+            else:
+                warnings.append(f"{q}: skipped (not a regular file)")
     return out
 
 
@@ -255,13 +276,12 @@ def _passive(ctx: _Context, raw: _Raw) -> FileResult:
         return done
     points, lines_total = read_passive(raw.data, raw.path)
     protocol = _protocol(ctx)
-    base = Path(raw.path).parent
     logs: list[tuple[_Raw, ChargeLog]] = []
     points["charger_path"] = None
     points["charger_sha256"] = None
     for i, row in points.iterrows():
         if _given(row["charger_log"]):
-            log_raw = _read(base / row["charger_log"])
+            log_raw = _read(_linked(ctx, raw, row, "charger_log"), "charger")
             log = parse_charger(log_raw)
             charged = log.charge_for_experiment(log_raw.path)
             if _given(row["charged_mah"]) and abs(row["charged_mah"] - charged) > 1:
@@ -394,15 +414,12 @@ def _check_pot_free(ctx: _Context, pot_of: dict[str, tuple[str, int]], rec: dict
 
 
 def _file_sha256(path: str) -> str | None:
-    """SHA-256 of a file's bytes as they are now (None when it cannot be read)."""
-    digest = hashlib.sha256()
+    """SHA-256 of a file's bytes as they are now (None when it cannot be read, or is no longer a regular
+    file within the size limit: never opened then, so a FIFO put in its place cannot block)."""
     try:
-        with open(path, "rb") as fh:
-            for chunk in iter(lambda: fh.read(1 << 22), b""):
-                digest.update(chunk)
-    except OSError:
+        return userfiles.head_and_sha256(path, "pot", 0)[1]
+    except HopstudyError:
         return None
-    return digest.hexdigest()
 
 
 def _links_changed(ctx: _Context, raw: _Raw, kind: str = "sheet") -> bool:
@@ -419,7 +436,6 @@ def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
     protocol = _protocol(ctx)
     slots = _slots(ctx)
     by_id = {r["experiment_id"]: r for _, r in slots.iterrows()} if not slots.empty else {}
-    base = Path(raw.path).parent
     parsed: dict[str, tuple[_Raw, ChargeLog]] = {}
     chargers: dict[str, tuple[_Raw, ChargeLog]] = {}
     charger_lines: dict[str, int] = {}
@@ -447,7 +463,7 @@ def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
         else:
             rec["condition_id"] = _condition_from_sheet(ctx, row)
         if _given(row["charger_log"]):
-            log_raw = _read(base / row["charger_log"])
+            log_raw = _read(_linked(ctx, raw, row, "charger_log"), "charger")
             if log_raw.path not in parsed:
                 parsed[log_raw.path] = (log_raw, parse_charger(log_raw))
             charged = parsed[log_raw.path][1].charge_for_experiment(log_raw.path)
@@ -456,7 +472,7 @@ def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
                                     f" ({charged:g} mAh)")
             rec.update(charger_path=log_raw.path, charger_sha256=log_raw.sha256, sheet_charged_mah=None)
         if _given(row["pot_log"]):
-            pot_path, pot_sha = _peek_pot(base / row["pot_log"], exp)
+            pot_path, pot_sha = _peek_pot(_linked(ctx, raw, row, "pot_log"), exp)
             rec.update(pot_path=pot_path, pot_sha256=pot_sha)
         same = claims.take_same_run(rec)
         if same:
@@ -478,7 +494,7 @@ def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
             ctx.done[log_raw.path] = _store_charger(ctx, log_raw, log)
     for pot_path, exp in pots:
         if pot_path not in ctx.done:
-            ctx.done[pot_path] = _pot(ctx, _read(Path(pot_path)), exp)
+            ctx.done[pot_path] = _pot(ctx, _read(Path(pot_path), "pot"), exp)
     frame = pd.DataFrame(out, columns=list(rows.columns) + ["plan_id", "day", "slot", "condition_id", "charger_path",
                                                             "charger_sha256", "pot_path", "pot_sha256", "run"])
     frame = frame.loc[:, ~frame.columns.duplicated()]
@@ -505,26 +521,51 @@ def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
 _HANDLERS = {"charger": _charger, "pot": _pot, "passive": _passive, "sheet": _sheet}
 
 
+def _raw_root(raw_root: str | Path | None) -> Path | None:
+    if raw_root is None:
+        return None
+    try:
+        is_dir = stat.S_ISDIR(os.stat(raw_root).st_mode)
+    except OSError as exc:
+        raise HopstudyError(f"--raw-root {raw_root}: cannot read: {userfiles.os_reason(exc)}") from None
+    if not is_dir:
+        raise HopstudyError(f"--raw-root {raw_root}: not a folder")
+    return userfiles.resolved(raw_root)
+
+
+def _store(ctx: _Context, raw: _Raw, kind: str) -> FileResult:
+    """Run the kind's handler; a warehouse or OS failure (disk full, ...) becomes one line naming the file."""
+    try:
+        return _HANDLERS[kind](ctx, raw)
+    except duckdb.Error as exc:
+        reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise HopstudyError(f"{raw.path}: not stored: the warehouse {ctx.wh.path} failed: {reason}") from exc
+    except OSError as exc:
+        raise HopstudyError(f"{raw.path}: not stored: {userfiles.os_reason(exc)}") from exc
+
+
 def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: str | None = None,
-                 protocol: Protocol | None = None) -> IngestReport:
-    """Ingest raw files (or folders of them); the sheet's charger_log and pot_log are followed."""
+                 protocol: Protocol | None = None, raw_root: str | Path | None = None) -> IngestReport:
+    """Ingest raw files (or folders of them); the sheet's charger_log and pot_log are followed, and must
+    lie inside the sheet's folder or `raw_root`."""
     if kind is not None:
         check_kind(kind)
-    ctx = _Context(wh, protocol, kind, experiment_id)
+    if experiment_id is not None:
+        fields.experiment_id(experiment_id, "--experiment", None)
+    ctx = _Context(wh, protocol, kind, experiment_id, raw_root=_raw_root(raw_root))
     if str(wh.path) != ":memory:":
         ingest_sql.set_memory_limit(wh)
-    explicit = {Path(p).resolve() for p in paths if not Path(p).is_dir()}
+    explicit = {userfiles.resolved(p) for p in paths}
     jobs = []
-    for p in _expand([Path(p) for p in paths]):
+    for p in _expand([Path(p) for p in paths], ctx.warnings):
         if kind is not None:
             jobs.append((_ORDER[kind], str(p), p, kind))
             continue
-        with open(p, "rb") as fh:
-            head = fh.read(8192)
+        head = userfiles.read_head(p, 8192)
         try:
             found = detect_kind(head, p)
         except HopstudyError:
-            if p.resolve() in explicit:
+            if userfiles.resolved(p) in explicit:
                 raise
             ctx.warnings.append(f"{p}: skipped (not a raw file hopstudy knows)")
             continue
@@ -532,14 +573,14 @@ def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: s
     jobs.sort()
     before = ingest_sql.experiments_snapshot(wh)
     for _, _, p, k in jobs:
-        raw = _read(p)
+        raw = _read(p, k)
         if raw.path in ctx.done:
             continue
-        ctx.done[raw.path] = _HANDLERS[k](ctx, raw)
+        ctx.done[raw.path] = _store(ctx, raw, k)
     if any(f.kind == "charger" and f.outcome == "new_version" for f in ctx.done.values()):
         for path in ingest_sql.current_paths(wh, "passive"):
             if path not in ctx.done and Path(path).exists():
-                ctx.done[path] = _passive(ctx, _read(Path(path)))
+                ctx.done[path] = _store(ctx, _read(Path(path), "passive"), "passive")
     pva = plan_vs_actual(wh)
     missing = tuple(pva.loc[pva["status"] == "missing", "experiment_id"]) if not pva.empty else ()
     unplanned = tuple(pva.loc[pva["status"] == "unplanned", "experiment_id"]) if not pva.empty else ()

@@ -14,6 +14,19 @@ import numba
 import numpy as np
 
 from hopstudy.errors import HopstudyError
+from hopstudy.ingest.fields import (
+    COM_OFFSET_M,
+    COUNTS_MAX,
+    COUNTS_PER_M,
+    MODE_MAX,
+    RATE_HZ,
+    REBOOT_NEAR_ZERO_S,
+    SEQ_MAX,
+    T_MS_MAX,
+    ZERO_COUNTS,
+    number,
+)
+from hopstudy.ingest.fields import experiment_id as checked_experiment_id
 
 MAGIC = "# hopstudy-stringpot"
 
@@ -26,6 +39,7 @@ OUT_OF_SEQUENCE = 5
 TRUNCATED = 6
 EMPTY = 7
 STRAY_HEADER = 8
+TIME_BACKWARDS = 9
 
 REASONS = {
     NOT_ASCII: "bytes that are not ASCII",
@@ -36,10 +50,11 @@ REASONS = {
     TRUNCATED: "truncated last line (no line end)",
     EMPTY: "empty line",
     STRAY_HEADER: "header line among the samples",
+    TIME_BACKWARDS: "t_ms not after the previous sample's, and not a reboot (seq and t_ms restarting near 0)",
 }
 
 REBOOT_STEP_S = 0.001
-_REQUIRED = ("rate_hz", "counts_per_m", "zero_counts", "com_offset_m")
+_REQUIRED = {"rate_hz": RATE_HZ, "counts_per_m": COUNTS_PER_M, "zero_counts": ZERO_COUNTS, "com_offset_m": COM_OFFSET_M}
 
 
 @dataclass(frozen=True)
@@ -114,16 +129,6 @@ class PotLog:
         return REASONS[int(code)]
 
 
-def _number(path: object, line: int, key: str, value: str) -> float:
-    try:
-        out = float(value)
-    except ValueError:
-        raise HopstudyError(f"{path}:{line}: header {key} is not a number: {value!r}") from None
-    if not np.isfinite(out):
-        raise HopstudyError(f"{path}:{line}: header {key} is not finite: {value!r}")
-    return out
-
-
 def parse_header(data: bytes, path: object = "<pot log>", experiment_id: str | None = None) -> PotHeader:
     """Read the `#` header and the column line; errors name the file and line."""
     pos = 0
@@ -166,11 +171,10 @@ def parse_header(data: bytes, path: object = "<pot log>", experiment_id: str | N
     for key in _REQUIRED:
         if key not in fields:
             raise HopstudyError(f"{path}: header has no '# {key}:' line")
-    values = {key: _number(path, fields[key][0], key, fields[key][1]) for key in _REQUIRED}
-    if values["rate_hz"] <= 0 or values["counts_per_m"] == 0:
-        bad = "rate_hz" if values["rate_hz"] <= 0 else "counts_per_m"
-        raise HopstudyError(f"{path}:{fields[bad][0]}: header {bad} must be positive")
+    values = {key: number(fields[key][1], rng, f"header {key}", path, fields[key][0]) for key, rng in _REQUIRED.items()}
     file_exp = fields.get("experiment", (0, ""))[1] or None
+    if file_exp:
+        checked_experiment_id(file_exp, path, fields["experiment"][0])
     if experiment_id and file_exp and experiment_id != file_exp:
         raise HopstudyError(
             f"{path}:{fields['experiment'][0]}: log is for experiment {file_exp}, not {experiment_id}"
@@ -261,7 +265,7 @@ def _scan(buf, ncols, seq, t_ms, counts, mode, status, starts):
             code = 2
         elif notnum:
             code = 3
-        elif big or v0 > 65535 or v1 > 4294967295 or v2 > 4095 or (ncols == 4 and v3 > 2):
+        elif big or v0 > SEQ_MAX or v1 > T_MS_MAX or v2 > COUNTS_MAX or (ncols == 4 and v3 > MODE_MAX):
             code = 4
         if not terminated and code != 7:
             code = 6
@@ -289,7 +293,18 @@ def _consistent(seq, t_ms, a, b, per_ms):
 
 
 @numba.njit(cache=True, nogil=True)
-def _sequence(seq, t_ms, status, nlines, per_ms, segment):
+def _reboot(seq, t_ms, prev, i, j, per_ms, near_ms):
+    """Line i restarts the board: t_ms falls back (strictly) to near 0, seq restarts near 0 too, and
+    the next good line j continues from it. Constant or backwards time alone is not a reboot."""
+    if not (t_ms[i] < t_ms[prev] and t_ms[i] <= near_ms):
+        return False
+    if seq[i] > min(SEQ_MAX, near_ms * per_ms + 16):
+        return False
+    return j >= 0 and _consistent(seq, t_ms, i, j, per_ms)
+
+
+@numba.njit(cache=True, nogil=True)
+def _sequence(seq, t_ms, status, nlines, per_ms, near_ms, segment):
     """Mark lines that break the seq/t_ms timeline as damaged and number the reboot segments."""
     nxt = np.full(nlines + 2, -1, np.int64)
     following = -1
@@ -322,13 +337,14 @@ def _sequence(seq, t_ms, status, nlines, per_ms, segment):
         elif j >= 0 and _consistent(seq, t_ms, prev, j, per_ms):
             status[i] = 5
         elif t_ms[i] <= t_ms[prev]:
-            ahead = j >= 0 and k >= 0 and _consistent(seq, t_ms, j, k, per_ms)
-            if ahead and not _consistent(seq, t_ms, i, j, per_ms) and t_ms[j] > t_ms[prev]:
-                status[i] = 5
-            else:
+            if _reboot(seq, t_ms, prev, i, j, per_ms, near_ms):
                 seg += 1
                 segment[i] = seg
                 prev = i
+            elif j >= 0 and t_ms[j] > t_ms[prev]:
+                status[i] = 5
+            else:
+                status[i] = 9
         else:
             segment[i] = seg
             prev = i
@@ -395,7 +411,7 @@ def read_pot_log(data: bytes, path: object = "<pot log>", experiment_id: str | N
     nlines = _scan(buf, ncols, seq, t_ms, counts, mode, status, starts) if cap else 0
     segment = np.zeros(cap, np.int64)
     if nlines:
-        _sequence(seq, t_ms, status, nlines, header.rate_hz / 1000.0, segment)
+        _sequence(seq, t_ms, status, nlines, header.rate_hz / 1000.0, REBOOT_NEAR_ZERO_S * 1000.0, segment)
     n_good = int(np.count_nonzero(status[:nlines] == 0))
     g_seq, g_counts, g_seg, g_line = (np.empty(n_good, np.int32) for _ in range(4))
     g_t, g_idx = np.empty(n_good, np.int64), np.empty(n_good, np.int64)

@@ -8,6 +8,7 @@ RESULT_COLUMNS.
 
 from __future__ import annotations
 
+import io
 import math
 import uuid
 from collections.abc import Iterable
@@ -20,6 +21,7 @@ import numba
 import numpy as np
 import pandas as pd
 
+from hopstudy import userfiles
 from hopstudy.errors import HopstudyError
 from hopstudy.sim import kernel
 from hopstudy.sim.model import STATUS_NAMES, is_published
@@ -100,10 +102,11 @@ def read_grid(path: str | Path) -> pd.DataFrame:
     """Read and validate a sweep grid CSV (errors name the file, line and column). The simulator's
     columns come back as floats (empty cells NaN), any other column as text."""
     path = Path(path)
+    if not path.exists() and not path.is_symlink():
+        raise HopstudyError(f"{path}: no such grid file")
+    data = userfiles.read_bytes(path, "grid")  # a regular file under the size limit, never a FIFO or device
     try:
-        grid = pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True)
-    except FileNotFoundError:
-        raise HopstudyError(f"{path}: no such grid file") from None
+        grid = pd.read_csv(io.BytesIO(data), dtype=str, keep_default_na=False, skipinitialspace=True)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise HopstudyError(f"{path}: not a readable CSV grid: {str(exc).splitlines()[0]}") from None
     grid.columns = [c.strip() for c in grid.columns]
