@@ -11,6 +11,10 @@ class WarehouseBusy(HopstudyError):
     """Another hopstudy process holds the warehouse."""
 
 
+class WarehouseWriteError(HopstudyError):
+    """A write to the warehouse failed (disk full, I/O error, a value the table refuses); nothing was written."""
+
+
 def at(path: object, line: int | None, reason: str) -> HopstudyError:
     """Build an error message of the form `path:line: reason` (line omitted when unknown)."""
     where = f"{path}:{line}" if line is not None else f"{path}"

@@ -33,7 +33,7 @@ class Range:
     def refusal(self, value: float) -> str:
         """Why `value` is outside, in the words of the range."""
         unit = f" {self.unit}" if self.unit else ""
-        if not math.isfinite(value):
+        if isinstance(value, float) and not math.isfinite(value):
             return "is not a finite number"
         if value > self.high:
             return f"must be at most {self.high:g}{unit}"
@@ -71,12 +71,18 @@ CHARGER_CAPACITY_MAH = Range(-100_000, 100_000, "mAh")
 
 EXPERIMENT_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 
-_DECIMAL = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]{1,3})?")
+_DECIMAL = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 _WHOLE = re.compile(r"[+-]?[0-9]{1,4000}")
 
 
 def _where(path: object, line: int | None) -> str:
     return f"{path}:{line}" if line is not None else f"{path}"
+
+
+def shown(value: object, limit: int = 40) -> str:
+    """A value as an error shows it: numbers as written (floats in %g), long text cut to `limit`."""
+    text = f"{value:g}" if isinstance(value, float) else str(value)
+    return text if len(text) <= limit else f"{text[:limit - 12]}... ({len(text)} characters)"
 
 
 def decimal(text: str, *, decimal_comma: bool = False) -> float | None:
@@ -93,7 +99,7 @@ def decimal(text: str, *, decimal_comma: bool = False) -> float | None:
 def check(value: float, rng: Range, field: str, path: object, line: int | None) -> float:
     """`value` when it lies in `rng`, else an error naming file, line, field and value."""
     if not rng.holds(value):
-        raise HopstudyError(f"{_where(path, line)}: {field} {rng.refusal(value)}, got {value:g}")
+        raise HopstudyError(f"{_where(path, line)}: {field} {rng.refusal(value)}, got {shown(value)}")
     return value
 
 
@@ -101,9 +107,9 @@ def number(text: str, rng: Range, field: str, path: object, line: int | None) ->
     """A decimal field in its plausible range, or an error naming file, line, field and value."""
     value = decimal(text)
     if value is None:
-        raise HopstudyError(f"{_where(path, line)}: {field} {text!r} is not a number")
+        raise HopstudyError(f"{_where(path, line)}: {field} {shown(repr(text))} is not a number")
     if not rng.holds(value):
-        raise HopstudyError(f"{_where(path, line)}: {field} {rng.refusal(value)}, got {text.strip()}")
+        raise HopstudyError(f"{_where(path, line)}: {field} {rng.refusal(value)}, got {shown(text.strip())}")
     return value
 
 
@@ -111,16 +117,16 @@ def whole(text: str, rng: Range, field: str, path: object, line: int | None) -> 
     """A whole-number field in its plausible range, or an error naming file, line, field and value."""
     t = text.strip()
     if not _WHOLE.fullmatch(t):
-        raise HopstudyError(f"{_where(path, line)}: {field} {text!r} is not a whole number")
+        raise HopstudyError(f"{_where(path, line)}: {field} {shown(repr(text))} is not a whole number")
     value = int(t)
     if not rng.holds(value):
-        raise HopstudyError(f"{_where(path, line)}: {field} {rng.refusal(value)}, got {value}")
+        raise HopstudyError(f"{_where(path, line)}: {field} {rng.refusal(value)}, got {shown(value)}")
     return value
 
 
 def experiment_id(text: str, path: object, line: int | None) -> str:
     """An experiment id as the plan writes them (letters, digits, `_.-`, at most 64; no `/`)."""
     if not EXPERIMENT_ID.fullmatch(text):
-        raise HopstudyError(f"{_where(path, line)}: experiment id {text[:80]!r} is not a valid id (letters, digits"
+        raise HopstudyError(f"{_where(path, line)}: experiment id {shown(repr(text), 80)} is not a valid id (letters, digits"
                             " and _ . - only, starting with a letter or digit, at most 64)")
     return text

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import datetime as dt
+import re
 from dataclasses import dataclass
 
 import pandas as pd
@@ -20,6 +21,7 @@ SHEET_REQUIRED = ("experiment_id", "date", "starts", "jumps", "duration_min")
 SHEET_RUN_FIELDS = ("date", "charged_mah", "charger_log", "pot_log", "starts", "jumps", "duration_min")
 CONDITION_COLUMNS = ("code", "foot_radius_m", "extension_gain", "controller", "ad_gain")
 _CONDITION_RANGES = {"foot_radius_m": fields.FOOT_RADIUS_M, "extension_gain": fields.GAIN, "ad_gain": fields.GAIN}
+_CONTROL = re.compile(r"[\x00-\x08\x0a-\x1f\x7f]")
 _YES = {"yes", "y", "true", "1"}
 _NO = {"no", "n", "false", "0"}
 
@@ -44,10 +46,15 @@ def decode_csv(data: bytes, path: object) -> str:
 
 
 def _fields(line: str, path: object, line_no: int) -> list[str]:
-    """The fields of one physical line; a quote left open or text after a closing quote is an error
-    (a row never runs on into the next line, so no row can swallow the ones after it)."""
+    """The fields of one physical line; a quote left open, text after a closing quote or a control
+    character is an error (a row never runs on into the next line, so none can swallow the ones after)."""
+    line = line.removesuffix("\r")
+    bad = _CONTROL.search(line)
+    if bad:
+        raise HopstudyError(f"{path}:{line_no}: control character {bad.group()!r} in the row (binary data or"
+                            " broken line ends?)")
     try:
-        record = next(csv.reader([line.removesuffix("\r")], strict=True), [])
+        record = next(csv.reader([line], strict=True), [])
     except csv.Error as exc:
         text = str(exc)
         if "unexpected end of data" in text:

@@ -18,7 +18,7 @@ import pandas as pd
 
 from hopstudy import userfiles
 from hopstudy.energy import fit_passive
-from hopstudy.errors import HopstudyError
+from hopstudy.errors import HopstudyError, WarehouseWriteError
 from hopstudy.ingest import fields
 from hopstudy.ingest.detect import check_kind, detect_kind
 from hopstudy.ingest.icharger import ChargeLog, read_icharger
@@ -537,6 +537,8 @@ def _store(ctx: _Context, raw: _Raw, kind: str) -> FileResult:
     """Run the kind's handler; a warehouse or OS failure (disk full, ...) becomes one line naming the file."""
     try:
         return _HANDLERS[kind](ctx, raw)
+    except WarehouseWriteError as exc:
+        raise HopstudyError(f"{raw.path}: not stored: {exc}") from exc
     except duckdb.Error as exc:
         reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
         raise HopstudyError(f"{raw.path}: not stored: the warehouse {ctx.wh.path} failed: {reason}") from exc

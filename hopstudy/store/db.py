@@ -20,7 +20,7 @@ from typing import Self
 
 import duckdb
 
-from hopstudy.errors import HopstudyError, WarehouseBusy
+from hopstudy.errors import HopstudyError, WarehouseBusy, WarehouseWriteError
 
 DEFAULT_PATH = Path("warehouse") / "hopstudy.duckdb"
 _MIGRATION_NAME = re.compile(r"^(\d{4})_([a-z0-9_]+)\.sql$")
@@ -51,6 +51,10 @@ def migrations() -> list[Migration]:
     if len(set(versions)) != len(versions):
         raise HopstudyError(f"duplicate migration versions in hopstudy/store/migrations: {versions}")
     return found
+
+
+def _first_line(exc: Exception) -> str:
+    return (str(exc).strip().splitlines() or [type(exc).__name__])[0]
 
 
 def _is_lock_error(exc: Exception) -> bool:
@@ -118,12 +122,20 @@ class Warehouse:
         self._depth = 1
         try:
             yield self.con
-        except BaseException:
+        except BaseException as exc:
             self._depth = 0
-            self.con.execute("ROLLBACK")
+            try:
+                self.con.execute("ROLLBACK")
+            except duckdb.Error:
+                pass  # DuckDB already ended it (a fatal error): the original error is the one to show
+            if isinstance(exc, duckdb.Error):
+                raise WarehouseWriteError(f"{self.path}: nothing written: {_first_line(exc)}") from exc
             raise
         self._depth = 0
-        self.con.execute("COMMIT")
+        try:
+            self.con.execute("COMMIT")
+        except duckdb.Error as exc:  # disk full, file too large, I/O error: nothing was committed
+            raise WarehouseWriteError(f"{self.path}: nothing written: {_first_line(exc)}") from exc
 
     def has_relation(self, name: str) -> bool:
         """Whether a table or view of this name exists (an older warehouse opened read-only may lack one)."""
