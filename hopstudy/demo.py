@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import shutil
 import time
 from collections.abc import Callable, Iterator
@@ -26,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from hopstudy import userfiles
 from hopstudy.errors import HopstudyError
 
 PROTOCOL_NAME = "roberts-koditschek-2021.toml"
@@ -104,12 +106,24 @@ def find_protocol(workdir: Path) -> Path:
     raise HopstudyError(f"{PROTOCOL_NAME}: not found under ./protocols or beside the hopstudy package")
 
 
+def _usable(path: Path, what: str) -> Path:
+    """`path` resolved, unless it cannot be used at all (a symlink loop, a path through a file)."""
+    try:
+        os.stat(path)
+    except FileNotFoundError:
+        pass
+    except OSError as exc:
+        raise HopstudyError(f"{path}: cannot use as the demo's {what}: {userfiles.os_reason(exc)}") from None
+    return userfiles.resolved(path)
+
+
 def _prepare(workdir: Path, warehouse: Path | None, seed: int) -> tuple[Path, Path]:
     """Clear the demo's previous output (its raw folder and its own warehouse) and return both paths."""
     raw_dir = workdir / "raw" / "demo" / str(seed)
     wh_path = Path(warehouse) if warehouse is not None else workdir / "warehouse" / f"demo-{seed}.duckdb"
     if not wh_path.is_absolute():
         wh_path = workdir / wh_path
+    _usable(wh_path, "warehouse")
     marker = raw_dir / MARKER
     owned = None
     if marker.is_file():
@@ -285,7 +299,7 @@ def run_demo(workdir: str | Path = ".", warehouse: str | Path | None = None, see
     if size not in SIZES:
         raise HopstudyError(f"demo: size must be 'full' or 'small', not {size!r}")
     shape = FULL if size == "full" else SMALL
-    work = Path(workdir).resolve()
+    work = _usable(Path(workdir), "folder")
     steps = _Steps(progress)
     protocol_path = find_protocol(work)
     protocol = load_protocol(protocol_path)

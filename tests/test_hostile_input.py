@@ -32,6 +32,7 @@ import pytest
 from conftest import PROTOCOL_PATH, run_cli
 from hypothesis import HealthCheck, given, settings
 
+from hopstudy.demo import run_demo
 from hopstudy.errors import HopstudyError
 from hopstudy.ingest import fields
 from hopstudy.ingest.icharger import checksum, read_icharger
@@ -364,6 +365,11 @@ CASES = [
          r"passive\.csv:2: charger_log '/etc/hostname' is /etc/hostname, outside the raw folder"),
     Case("files", "--raw-root that is a FIFO", lambda d, s: _ingest(sheet(d, s), raw_root=fifo(d)),
          r"--raw-root .*fifo: not a folder"),
+    Case("files", "demo folder that is a symlink loop (was RuntimeError)",
+         lambda d, s: ["demo", "--small", "--dir", str(loop(d))], r"loop: cannot use as the demo's folder: symlink loop"),
+    Case("files", "demo warehouse that is a symlink loop",
+         lambda d, s: ["demo", "--small", "--dir", str(d), "--warehouse", str(loop(d))],
+         r"loop: cannot use as the demo's warehouse: symlink loop"),
     Case("files", "grid CSV that is a FIFO", lambda d, s: ["sweep", str(fifo(d, "grid.csv")), "--no-store"],
          r"grid\.csv: is a FIFO"),
     # 6. protocols: every error names the file
@@ -421,6 +427,9 @@ def _run_in_process(wh: Warehouse, argv: list[str]):
         return load_protocol(argv[1])
     if argv[0] == "sweep":
         return read_grid(argv[1])
+    if argv[0] == "demo":
+        opts = dict(zip(argv[2::2], argv[3::2]))
+        return run_demo(opts["--dir"], opts.get("--warehouse"), size="small", progress=False)
     assert argv[0] == "ingest"
     paths, opts, i = [], {}, 1
     while i < len(argv):

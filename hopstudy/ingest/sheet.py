@@ -107,7 +107,7 @@ def to_date(value: str, path: object, line: int) -> dt.date:
     try:
         return dt.date.fromisoformat(value)
     except ValueError:
-        raise HopstudyError(f"{path}:{line}: date {value!r} is not an ISO date (YYYY-MM-DD)") from None
+        raise HopstudyError(f"{path}:{line}: date {fields.shown(repr(value))} is not an ISO date (YYYY-MM-DD)") from None
 
 
 def to_bool(value: str, name: str, path: object, line: int) -> bool | None:
@@ -118,7 +118,7 @@ def to_bool(value: str, name: str, path: object, line: int) -> bool | None:
         return True
     if v in _NO:
         return False
-    raise HopstudyError(f"{path}:{line}: {name} must be yes or no, got {value!r}")
+    raise HopstudyError(f"{path}:{line}: {name} must be yes or no, got {fields.shown(repr(value))}")
 
 
 def read_sheet(data: bytes, path: object = "<sheet>") -> tuple[pd.DataFrame, int]:
