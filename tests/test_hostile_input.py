@@ -543,6 +543,24 @@ def test_disk_full_during_ingest_is_one_line_naming_the_file_and_nothing_is_writ
     assert _counts_of(db) == before
 
 
+def test_a_named_log_swapped_for_a_fifo_is_refused_when_the_sheet_is_ingested_again(study, tmp_path):
+    """Re-ingesting a sheet re-hashes the logs it names: one replaced by a FIFO is refused, never opened."""
+    db = tmp_path / "relink.duckdb"
+    shutil.copy(study["base"], db)
+    exp = study["row"]["experiment_id"]
+    log = pot(tmp_path, exp=exp, rows=STEADY)
+    path = sheet(tmp_path, study, pot_log=log.name)
+    with Warehouse.open(db) as wh:
+        ingest_paths(wh, [path])
+    log.unlink()
+    os.mkfifo(log)
+    before = _counts_of(db)
+    res = run_cli("ingest", str(path), "--warehouse", str(db), timeout=TIMEOUT_S * 2)
+    assert res.returncode == 1 and not CATCH_ALL.search(res.stderr), res.stderr
+    assert res.stderr.strip() == f"error: {log.resolve()}: is a FIFO (named pipe), not a regular file; refusing to read it"
+    assert _counts_of(db) == before
+
+
 # -- hypothesis: numbers, sheet text, pot-log headers and timelines -------------------------------
 
 FUZZ = settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
