@@ -680,7 +680,7 @@ def timelines(draw):
             reboots += 1
             continue
         seq, t = seq + n + 1, t + n + 1  # the timeline goes on (n packets later for a gap)
-    rows += [(seq + k, t + k) for k in range(1, 4)]
+    rows += [(seq + k, t + k) for k in range(3)]
     return rows, damaged, reboots
 
 
