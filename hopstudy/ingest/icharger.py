@@ -258,7 +258,9 @@ class ChargeLog:
             raise HopstudyError(
                 f"{path}: charger log has no charge phase (mode 1); a discharge log is not an experiment's charge"
             )
-        return charged
+        from hopstudy.ingest import fields
+
+        return fields.check(charged, fields.CHARGED_MAH, "charged mAh", path, None)
 
     def _no_records_reason(self) -> str:
         if not self.damaged:
