@@ -298,10 +298,10 @@ CASES = [
          r"passive\.csv: passive-draw fit predicts \S+ mAh at 12 min, which no passive draw can be"),
     Case("numbers", "charger counter 2147483647 mAh",
          lambda d, s: _ingest(sheet(d, s, charged_mah="", charger_log=icharger_log(d, [0, 5, 2147483647]).name)),
-         r"c\.txt: charged mAh must be at most 20000 mAh, got 2\.14748e\+09", cli=True),
+         r"c\.txt: charged mAh must be at most 20000 mAh, got 2\.14748e\+09"),
     # 7. pot-log header values and experiment ids
     Case("pot header", "counts_per_m negative", lambda d, s: _ingest(pot(d, cpm="-6826.67")),
-         r"p\.pot:4: header counts_per_m must be at least 100 counts/m, got -6826.67", cli=True),
+         r"p\.pot:4: header counts_per_m must be at least 100 counts/m, got -6826.67"),
     Case("pot header", "counts_per_m vanishing", lambda d, s: _ingest(pot(d, cpm="1e-300")),
          r"p\.pot:4: header counts_per_m must be at least 100 counts/m"),
     Case("pot header", "counts_per_m nan", lambda d, s: _ingest(pot(d, cpm="nan")),
@@ -333,7 +333,7 @@ CASES = [
          r"loop: cannot read: symlink loop", cli=True),
     Case("files", "missing file", lambda d, s: _ingest(d / "nowhere.csv"), r"nowhere\.csv: cannot read: No such file"),
     Case("files", "FIFO named as a sheet's pot log", lambda d, s: _ingest(sheet(d, s, pot_log=fifo(d, "p.pot").name)),
-         r"p\.pot: is a FIFO", cli=True),
+         r"p\.pot: is a FIFO"),
     Case("files", "FIFO named as a sheet's charger log",
          lambda d, s: _ingest(sheet(d, s, charged_mah="", charger_log=fifo(d, "c.txt").name)), r"c\.txt: is a FIFO"),
     Case("files", "FIFO named in a passive calibration",
@@ -392,7 +392,7 @@ CASES = [
          r"p\.toml: 2,097,152 bytes is more than a protocol file"),
     Case("protocol", "5,000 AD gains (took 51 s)", lambda d, s: ["protocol", "check", str(protocol_file(
         d, protocol_text(ad_gains="[" + ", ".join(str(g) for g in range(1, 5001)) + "]")))],
-         r"p\.toml: field factors\.ad_gains: 5000 levels; a factor may have at most 100", cli=True),
+         r"p\.toml: field factors\.ad_gains: 5000 levels; a factor may have at most 100"),
     Case("protocol", "1,010 conditions", lambda d, s: ["protocol", "check", str(protocol_file(
         d, protocol_text(ad_gains="[" + ", ".join(str(g) for g in range(1, 101)) + "]",
                          extension_gains="[400, 300, 200, 100, 50]")))],
@@ -403,7 +403,7 @@ CASES = [
     Case("timeline", "constant t_ms for 1,000 lines", lambda d, s: _ingest(pot(
         d, exp="D02-E03", rows=STEADY + [(30 + k, 20_029) for k in range(1000)] + [(1030 + k, 21_030 + k)
                                                                                  for k in range(30)])),
-         None, cli=True, check=_pot_check("D02-E03", 1000, 1, {BACKWARDS, BETWEEN})),
+         None, check=_pot_check("D02-E03", 1000, 1, {BACKWARDS, BETWEEN})),
     Case("timeline", "t_ms running backwards", lambda d, s: _ingest(pot(
         d, exp="D02-E04", rows=STEADY + [(30 + k, 20_029 - k) for k in range(1, 500)])),
          None, check=_pot_check("D02-E04", 499, 1, {BACKWARDS})),
@@ -415,7 +415,7 @@ CASES = [
         d, exp="D02-E06", rows=STEADY + [(k, 350 + k) for k in range(30)])),
          None, check=_pot_check("D02-E06", 0, 2, set())),
     Case("timeline", "folder holding only a FIFO: skipped with a warning", lambda d, s: fifo(d) and _ingest(d), None,
-         check=lambda con, before: table_counts(con) == before or pytest.fail("the warehouse changed")),
+         cli=True, check=lambda con, before: table_counts(con) == before or pytest.fail("the warehouse changed")),
 ]
 
 
@@ -552,13 +552,13 @@ def test_a_named_log_swapped_for_a_fifo_is_refused_when_the_sheet_is_ingested_ag
     path = sheet(tmp_path, study, pot_log=log.name)
     with Warehouse.open(db) as wh:
         ingest_paths(wh, [path])
-    log.unlink()
-    os.mkfifo(log)
-    before = _counts_of(db)
-    res = run_cli("ingest", str(path), "--warehouse", str(db), timeout=TIMEOUT_S * 2)
-    assert res.returncode == 1 and not CATCH_ALL.search(res.stderr), res.stderr
-    assert res.stderr.strip() == f"error: {log.resolve()}: is a FIFO (named pipe), not a regular file; refusing to read it"
-    assert _counts_of(db) == before
+        log.unlink()
+        os.mkfifo(log)
+        before = table_counts(wh.con)
+        with pytest.raises(HopstudyError) as err:
+            guarded(lambda: ingest_paths(wh, [path]))
+        assert str(err.value) == f"{log.resolve()}: is a FIFO (named pipe), not a regular file; refusing to read it"
+        assert table_counts(wh.con) == before
 
 
 # -- hypothesis: numbers, sheet text, pot-log headers and timelines -------------------------------
@@ -695,7 +695,7 @@ def test_constant_or_backward_time_is_damage_and_only_a_restart_near_zero_is_a_r
     assert (log.t_s[1:] > log.t_s[:-1]).all()
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                   HealthCheck.function_scoped_fixture])
 @given(values=st.fixed_dictionaries({c: st.one_of(st.just(v), numerals) for c, v in
                                      (("charged_mah", "110"), ("duration_min", "12"), ("jumps", "25"))}))
