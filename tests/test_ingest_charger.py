@@ -321,3 +321,15 @@ def test_charge_curve_rises_to_the_storage_voltage(tmp_path):
     assert np.all(np.diff(cap) >= 0) and cap[-1] == 120 and v[0] < 15.3 and abs(v[-1] - 15.4) < 0.01
     ir_times = [int(r.split(b";")[2]) for r in path.read_bytes().split(b"\r\n") if b";128;" in r]
     assert np.all(np.diff(ir_times) == 120000)
+
+
+def test_a_record_field_that_is_not_a_plain_integer_is_damaged_even_with_a_good_checksum():
+    from hopstudy.ingest.icharger import checksum, read_icharger
+
+    def line(fields: bytes) -> bytes:
+        return fields + str(checksum(fields)).encode() + b"\n"
+
+    good = b"$1;1;1000;1;0;100;12000;15000;10;250;250;3800;3800;3800;3800;0;0;"
+    for odd in (b"1_000", b" 1000", b"+1000"):
+        log = read_icharger(line(good) + line(good.replace(b";1000;", b";" + odd + b";")), "odd.txt")
+        assert [(n, why) for n, why, _ in log.damaged] == [(2, "a field that is not a plain integer")], odd

@@ -11,6 +11,7 @@ record is returned in `ChargeLog.records` (one row per record, line order).
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from itertools import pairwise
 
@@ -296,6 +297,8 @@ class ChargeLog:
         return frame
 
 
+_PLAIN_INT = re.compile(rb"-?[0-9]+")  # int() would also take "1_000", " 12" or "+5"
+
 PHASE_COLUMNS = ("run", "phase", "mode", "kind", "first_line", "last_line", "start_line", "n_records",
                  "start_time_s", "end_time_s", "first_count_mah", "start_mah", "end_mah", "integrated_mah",
                  "restarted", "end_voltage_v")
@@ -429,11 +432,11 @@ def read_icharger(data: bytes, path: object = "<charger log>") -> ChargeLog:
             elif checksum(text[:cut + 1]) != expected:
                 reason = "checksum does not match"
             else:
-                try:
-                    values = [int(v) for v in text[1:cut].split(b";")]
-                except ValueError:
-                    reason = "a field that is not a number"
+                parts = text[1:cut].split(b";")
+                if not all(_PLAIN_INT.fullmatch(v) for v in parts):
+                    reason = "a field that is not a plain integer"
                 else:
+                    values = [int(v) for v in parts]
                     if len(values) < 3:
                         reason = f"{len(values) + 1} fields; a record needs channel, mode and time"
                     elif min(values) <= -INT32_LIMIT or max(values) >= INT32_LIMIT:
