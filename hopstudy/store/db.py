@@ -12,7 +12,7 @@ import os
 import re
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -20,7 +20,7 @@ from typing import Self
 
 import duckdb
 
-from hopstudy.errors import HopstudyError, WarehouseBusy, WarehouseWriteError
+from hopstudy.errors import HopstudyError, WarehouseBusy, WarehouseWriteError, first_line
 
 DEFAULT_PATH = Path("warehouse") / "hopstudy.duckdb"
 _MIGRATION_NAME = re.compile(r"^(\d{4})_([a-z0-9_]+)\.sql$")
@@ -51,10 +51,6 @@ def migrations() -> list[Migration]:
     if len(set(versions)) != len(versions):
         raise HopstudyError(f"duplicate migration versions in hopstudy/store/migrations: {versions}")
     return found
-
-
-def _first_line(exc: Exception) -> str:
-    return (str(exc).strip().splitlines() or [type(exc).__name__])[0]
 
 
 def _is_lock_error(exc: Exception) -> bool:
@@ -127,18 +123,16 @@ class Warehouse:
             yield self.con
         except BaseException as exc:
             self._depth = 0
-            try:
+            with suppress(duckdb.Error):  # a fatal error already ended it: the original error is the one to show
                 self.con.execute("ROLLBACK")
-            except duckdb.Error:
-                pass  # DuckDB already ended it (a fatal error): the original error is the one to show
             if isinstance(exc, duckdb.Error):
-                raise WarehouseWriteError(f"{self.path}: nothing written: {_first_line(exc)}") from exc
+                raise WarehouseWriteError(f"{self.path}: nothing written: {first_line(exc)}") from exc
             raise
         self._depth = 0
         try:
             self.con.execute("COMMIT")
         except duckdb.Error as exc:  # disk full, file too large, I/O error: nothing was committed
-            raise WarehouseWriteError(f"{self.path}: nothing written: {_first_line(exc)}") from exc
+            raise WarehouseWriteError(f"{self.path}: nothing written: {first_line(exc)}") from exc
 
     def has_relation(self, name: str) -> bool:
         """Whether a table or view of this name exists (an older warehouse opened read-only may lack one)."""
