@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hopstudy.ingest import ingest_paths
+from hopstudy.ingest.stage import ingest_paths
 from hopstudy.ingest.stringpot import read_pot_log
 from hopstudy.jumps import segment_all, segment_jumps
 from hopstudy.store.db import Warehouse

@@ -25,7 +25,7 @@ def _baseline(wh) -> float:
     from hopstudy.store import report_sql
 
     t0 = time.perf_counter()
-    known = report_sql.relations(wh)
+    known = wh.relations()
     parts = []
     for name in ANALYSIS_TABLES:
         df = report_sql.read_relation(wh, name, known)

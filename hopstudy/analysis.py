@@ -18,7 +18,6 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from scipy import stats as sps
 
 import hopstudy
 from hopstudy.errors import HopstudyError
@@ -249,7 +248,7 @@ def _load(wh: Warehouse, protocol: Protocol) -> _Data:
     exps["joules_per_jump"] = pd.to_numeric(exps["joules_per_jump"], errors="coerce")
     ok = (exps["status"] == "ok") & np.isfinite(exps["joules_per_jump"].to_numpy(dtype=float, na_value=np.nan))
     used = exps[ok].reset_index(drop=True)
-    has_jumps = stats_sql.relation_exists(wh, "jumps")
+    has_jumps = wh.has_relation("jumps")
     jumps = stats_sql.load_jumps(wh, exps["experiment_id"].astype(str).unique().tolist())
     # An experiment's jumps count when one of its current runs is usable (a repeated run has one pot log).
     by_id = exps.assign(usable=exps["status"] == "ok").groupby("experiment_id", sort=True).agg(
@@ -298,16 +297,9 @@ def _join_notes(*notes: str | None) -> str | None:
 def _two_sample(plan: _Plan, a: _Sample, b: _Sample, labels: tuple[str, str] = ("ad", "ce"),
                 stem: str = "", unit: str = "") -> dict[str, Any]:
     """The protocol's two-sample procedure on a vs b (differences a - b), Welch's result beside it."""
-    r = compare_two(a[0], b[0], alpha=plan.alpha)
+    r = compare_two(a[0], b[0], alpha=plan.alpha, procedure=plan.procedure)
     test, t, df, p = r.test, r.statistic, r.df, r.pvalue
     lo, hi = r.mean_diff_ci_low, r.mean_diff_ci_high
-    if r.test is not None and plan.procedure != "f_test_then_t" and plan.procedure != r.test:
-        test = plan.procedure
-        t, df, p = ((r.welch_statistic, r.welch_df, r.welch_pvalue) if test == "welch"
-                    else (r.student_statistic, r.student_df, r.student_pvalue))
-        se = abs(r.mean_diff / t) if t else NAN
-        half = float(sps.t.ppf(1.0 - plan.alpha / 2.0, df)) * se
-        lo, hi = r.mean_diff - half, r.mean_diff + half
     la, lb = labels
     return {
         f"n_{la}": r.n_a, f"n_{lb}": r.n_b,

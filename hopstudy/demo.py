@@ -23,12 +23,13 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import numpy as np
-import pandas as pd
+from typing import TYPE_CHECKING
 
 from hopstudy import userfiles
 from hopstudy.errors import HopstudyError
+
+if TYPE_CHECKING:  # numpy and pandas load when the demo runs, not when the CLI reads its defaults
+    import pandas as pd
 
 PROTOCOL_NAME = "roberts-koditschek-2021.toml"
 DEMO_BY = "hopstudy demo"
@@ -158,6 +159,9 @@ class Deviations:
 def lab_deviations(slots: pd.DataFrame, seed: int) -> Deviations:
     """The slots as the synthetic lab ran them: one AD experiment skipped, two swapped within a day,
     one extra CE control added (noted on the sheet as unplanned)."""
+    import numpy as np
+    import pandas as pd
+
     rng = np.random.default_rng(seed + 17)
     run = slots.sort_values(["day", "slot"]).reset_index(drop=True)
     ad = run[run["controller"] == "AD"]
@@ -197,6 +201,8 @@ def _note_unplanned(sheet: Path, experiment_id: str) -> None:
 
 def sweep_grid(size: DemoSize) -> pd.DataFrame:
     """A modest Figure 2 sweep: every foot and stiffness of the paper's grid, fewer AD steps."""
+    import pandas as pd
+
     from hopstudy.sim.sweep import FIGURE2_GROUND_SCALES, figure2_grid
 
     grid = figure2_grid()
@@ -257,6 +263,8 @@ def _review(wh) -> tuple[int, int]:
 
 
 def _summary(result_tables: dict[str, pd.DataFrame]) -> tuple[pd.DataFrame, tuple[str, ...]]:
+    import pandas as pd
+
     t4 = result_tables.get("table4_savings")
     if t4 is None or t4.empty:
         return pd.DataFrame(), ("no savings table computed",)
@@ -283,17 +291,20 @@ def _summary(result_tables: dict[str, pd.DataFrame]) -> tuple[pd.DataFrame, tupl
 def run_demo(workdir: str | Path = ".", warehouse: str | Path | None = None, seed: int = DEFAULT_SEED,
              size: str = "full", progress: bool = True, formats: tuple[str, ...] = ("html", "pdf")) -> DemoResult:
     """Plan, synthesise, ingest, segment, review, predict, analyse and report a study; returns where
-    it all went and the key numbers. `size='small'` runs 48 experiments with 8 pot logs (for tests)."""
+    it all went and the key numbers. `size='small'` runs 48 experiments with 8 pot logs (for tests).
+
+    Every step is the stage function its command calls (`hopstudy plan`, `ingest`, `jumps`, `review
+    --accept-unflagged` and `--reject`, `predict`, `sweep`, `analyze`, `report`), in that order, on a
+    warehouse opened by the pipeline: the demo is the CLI's pipeline on synthetic files."""
     from hopstudy.analysis import analyze
     from hopstudy.ingest.stage import ingest_paths
     from hopstudy.jumps import segment_all
-    from hopstudy.plan import make_plan, store_plan
+    from hopstudy.pipeline import open_warehouse
+    from hopstudy.plan import plan_study
+    from hopstudy.predict import predict_study, sweep_file
     from hopstudy.protocol import load_protocol
     from hopstudy.report import build_report
-    from hopstudy.runsheet import write_run_sheet
-    from hopstudy.sim.stage import calibrate_run
-    from hopstudy.sim.sweep import predict_protocol, run_sweep
-    from hopstudy.store import Warehouse, report_sql, sim_sql
+    from hopstudy.store import report_sql
     from hopstudy.synth.study import write_study
 
     if size not in SIZES:
@@ -308,11 +319,11 @@ def run_demo(workdir: str | Path = ".", warehouse: str | Path | None = None, see
         protocol = protocol.model_copy(update={"schedule": schedule})
     raw_dir, wh_path = _prepare(work, Path(warehouse) if warehouse is not None else None, seed)
 
-    with Warehouse.open(wh_path) as wh:
+    with open_warehouse(wh_path) as wh:
         with steps.step("plan", f"Plan {shape.days} days x {shape.per_day} experiments (seed {seed})") as note:
-            plan = make_plan(protocol, shape.days, shape.per_day, "auto", seed)
-            store_plan(wh, protocol, plan, str(protocol_path))
-            write_run_sheet(plan, protocol, work / "reports" / "run-sheets" / f"demo-{seed}")
+            planned = plan_study(wh, protocol, shape.days, shape.per_day, "auto", seed,
+                                 out_dir=work / "reports" / "run-sheets" / f"demo-{seed}", source_path=protocol_path)
+            plan = planned.plan
             note(f"{len(plan.slots)} experiments, {len(protocol.conditions())} conditions")
         with steps.step("synth", f"Write the synthetic study to {raw_dir.relative_to(work)}") as note:
             deviations = lab_deviations(plan.slots, seed)
@@ -332,15 +343,13 @@ def run_demo(workdir: str | Path = ".", warehouse: str | Path | None = None, see
             n_acc, n_rej = _review(wh)
             note(f"{n_acc} accepted, {n_rej} rejected")
         with steps.step("predict", "Simulate the protocol's conditions and a Figure 2 sweep") as note:
-            pred = predict_protocol(protocol, wh, mode="paper", progress=False)
+            pred = predict_study(wh, protocol, protocol_path, mode="paper", progress=False)
             grid = sweep_grid(shape)
-            sweep = run_sweep(grid, mode="paper", progress=False, detail=True)
-            sim_sql.save_predictions(wh, sweep, run_id=f"demo-{seed}-figure2", sweep_name="figure2", mode="paper")
-            offsets = calibrate_run(wh, pred)
-            note(f"{len(pred)} conditions, {len(grid)} sweep points; offsets "
-                 + ", ".join(f"{k:.0f} N/m {v:+.1f} J" for k, v in sorted(offsets.items())))
+            sweep_file(wh, grid, mode="paper", progress=False, sweep_name="figure2")
+            note(f"{len(pred.predictions)} conditions, {len(grid)} sweep points; offsets "
+                 + ", ".join(f"{k:.0f} N/m {v:+.1f} J" for k, v in sorted(pred.calibration_offsets_j.items())))
         with steps.step("analyze", "Analyse (tables 1-5, heights, models, power)") as note:
-            analysis = analyze(wh, protocol)
+            analysis = analyze(wh)
             note(f"{analysis.n_experiments_used} experiments, {analysis.n_jumps_used} jumps")
         with steps.step("report", "Write the report") as note:
             report = build_report(wh, formats=formats, out_dir=work / "reports", stem=f"demo-{seed}-report")

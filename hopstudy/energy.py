@@ -1,20 +1,18 @@
-"""Passive-draw correction and energy per jump (study.md, raw-formats section 4).
+"""Passive-draw correction (study.md, raw-formats section 4).
 
 `mAh = a + b * minutes` by least squares over the calibration points, with R^2, standard errors
-and a 95% prediction interval; `joules_per_jump = corrected_mAh * 3.6 * V / jumps`.
+and a 95% prediction interval. Energy per jump (`corrected_mAh * 3.6 * V / jumps`) has one home,
+the warehouse's `experiments` view (store/migrations), so every reader gets the same number.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
-from scipy import stats
 
 from hopstudy.errors import HopstudyError
-
-COULOMBS_PER_MAH = 3.6
 
 
 @dataclass(frozen=True)
@@ -29,10 +27,29 @@ class PassiveFit:
     predicted_mah: float
     pi_low: float | None
     pi_high: float | None
+    # What the prediction band needs: the mean calibration duration, the sum of squared deviations of
+    # the durations, the residual variance and the t quantile of the band's level (None for n = 2).
+    mean_duration_min: float | None = None
+    sxx_min2: float | None = None
+    residual_var_mah2: float | None = None
+    t_quantile: float | None = None
 
-    def at(self, duration_min: float) -> float:
-        """Passive mAh drawn over `duration_min` minutes."""
+    def at(self, duration_min):
+        """Passive mAh drawn over `duration_min` minutes (a number or an array of them)."""
         return self.a_mah + self.b_mah_per_min * duration_min
+
+    def prediction_band(self, duration_min):
+        """(low, high) of the prediction interval of one new calibration run at `duration_min` (a number
+        or an array); None when the fit has too few points for one (n = 2)."""
+        if self.residual_var_mah2 is None:
+            return None
+        x = np.asarray(duration_min, dtype=float)
+        half = self.t_quantile * np.sqrt(self.residual_var_mah2 * (
+            1.0 + 1.0 / self.n + (x - self.mean_duration_min) ** 2 / self.sxx_min2))
+        centre = self.at(x)
+        if half.ndim == 0:
+            return float(centre - half), float(centre + half)
+        return centre - half, centre + half
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -70,22 +87,16 @@ def fit_passive(durations_min, charged_mah, *, at_duration_min: float, min_point
     if not CHARGED_MAH.holds(at):
         raise HopstudyError(f"{source}: passive-draw fit predicts {at:g} mAh at {at_duration_min:g} min, which no"
                             f" passive draw can be ({CHARGED_MAH.low:g}-{CHARGED_MAH.high:g} mAh)")
-    se_a = se_b = lo = hi = None
+    se_a = se_b = s2 = t = None
     if n > 2:
         s2 = sse / (n - 2)
         se_b = math.sqrt(s2 / sxx)
         se_a = math.sqrt(s2 * (1.0 / n + xm ** 2 / sxx))
+        from scipy import stats  # here, not at import: ingesting a pot log never fits a line
+
         t = float(stats.t.ppf(0.5 + level / 2, n - 2))
-        half = t * math.sqrt(s2 * (1.0 + 1.0 / n + (at_duration_min - xm) ** 2 / sxx))
-        lo, hi = at - half, at + half
-    return PassiveFit(a, b, r2, se_a, se_b, n, float(at_duration_min), at, lo, hi)
-
-
-def joules_per_jump(corrected_mah: float, voltage_v: float, jumps: int) -> float | None:
-    """Energy per jump; None for a corrected charge at or below zero (the experiment is excluded).
-    A charge, voltage or jump count that is not a finite positive number is an error, never an energy."""
-    if not all(math.isfinite(v) for v in (corrected_mah, voltage_v, jumps)) or not (voltage_v > 0 and jumps > 0):
-        raise HopstudyError(f"no energy from {corrected_mah!r} mAh at {voltage_v!r} V over {jumps!r} jumps")
-    if not corrected_mah > 0:
-        return None
-    return corrected_mah * COULOMBS_PER_MAH * voltage_v / jumps
+    fit = PassiveFit(a, b, r2, se_a, se_b, n, float(at_duration_min), at, None, None, float(xm), sxx, s2, t)
+    band = fit.prediction_band(at_duration_min)
+    if band is None:
+        return fit
+    return replace(fit, pi_low=band[0], pi_high=band[1])

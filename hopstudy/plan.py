@@ -387,39 +387,37 @@ class PlanResult:
 
 
 def plan_study(
-    protocol_path, days: int, per_day: int, order: str = "auto", seed: int = 0,
-    per_condition: int | None = None, out_dir="reports/run-sheets", warehouse=None,
-    replan_from: str | None = None, from_day: int | None = None,
+    wh, protocol: Protocol, days: int, per_day: int, order: str = "auto", seed: int = 0,
+    per_condition: int | None = None, out_dir="reports/run-sheets", replan_from: str | None = None,
+    from_day: int | None = None, source_path=None,
 ) -> PlanResult:
-    """The `plan` stage: load the protocol, make (or re-make) the plan, store it, write the run sheet.
+    """The `plan` stage: make (or re-make) the plan, store it with its protocol in the open warehouse
+    `wh`, write the run sheet into `out_dir`.
 
     With `replan_from`, days before `from_day` of that plan stay exactly as they are, and what ran
     (the ingested experiments, or the planned slots where nothing is ingested yet) sets what the
     new days still have to cover.
     """
-    from hopstudy.protocol import load_protocol
     from hopstudy.runsheet import write_run_sheet
-    from hopstudy.store import Warehouse, plan_sql
+    from hopstudy.store import plan_sql
 
-    protocol = load_protocol(protocol_path)
-    with Warehouse.open(warehouse) as wh:
-        if replan_from is None:
-            plan = make_plan(protocol, days, per_day, order, seed, per_condition)
-        else:
-            if from_day is None or from_day < 2:
-                raise HopstudyError("plan: --replan needs --from-day D (D >= 2), the first day to plan anew")
-            base = plan_sql.plan_slots(wh, replan_from)
-            if base.empty:
-                raise HopstudyError(f"plan: no stored plan {replan_from!r} in {wh.path}")
-            base_protocol = plan_sql.plan_protocol_id(wh, replan_from)
-            if base_protocol != protocol.protocol_id:
-                raise HopstudyError(
-                    f"{protocol_path}: is protocol version {protocol.protocol_id}, but plan {replan_from} was made"
-                    f" under {base_protocol}; re-plan with that protocol file (or plan anew)"
-                )
-            done = plan_sql.ran_counts(wh, replan_from, from_day)
-            plan = replan(protocol, base, done, from_day, days, per_day, order, seed, per_condition)
-        stored = store_plan(wh, protocol, plan, str(protocol_path))
-        wh_path = wh.path
+    source = None if source_path is None else str(source_path)
+    if replan_from is None:
+        plan = make_plan(protocol, days, per_day, order, seed, per_condition)
+    else:
+        if from_day is None or from_day < 2:
+            raise HopstudyError("plan: --replan needs --from-day D (D >= 2), the first day to plan anew")
+        base = plan_sql.plan_slots(wh, replan_from)
+        if base.empty:
+            raise HopstudyError(f"plan: no stored plan {replan_from!r} in {wh.path}")
+        base_protocol = plan_sql.plan_protocol_id(wh, replan_from)
+        if base_protocol != protocol.protocol_id:
+            raise HopstudyError(
+                f"{source or protocol.protocol_id}: is protocol version {protocol.protocol_id}, but plan"
+                f" {replan_from} was made under {base_protocol}; re-plan with that protocol file (or plan anew)"
+            )
+        done = plan_sql.ran_counts(wh, replan_from, from_day)
+        plan = replan(protocol, base, done, from_day, days, per_day, order, seed, per_condition)
+    stored = store_plan(wh, protocol, plan, source)
     html_path, csv_path = write_run_sheet(plan, protocol, out_dir)
-    return PlanResult(plan, stored, html_path, csv_path, wh_path)
+    return PlanResult(plan, stored, html_path, csv_path, wh.path)

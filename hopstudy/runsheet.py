@@ -5,11 +5,14 @@ from __future__ import annotations
 import csv
 import io
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from jinja2 import Environment, select_autoescape
 
-from hopstudy.plan import Plan
 from hopstudy.protocol import Protocol
+
+if TYPE_CHECKING:  # the plan stage calls this module; a runtime import back would be a cycle
+    from hopstudy.plan import Plan
 
 STEPS = [
     "Connect the battery and switch the robot on (electronics powered, motors at zero gain).",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from hopstudy.store import Warehouse
+from hopstudy.store.db import Warehouse
 from hopstudy.store.status_sql import status_counts
 
 
@@ -59,13 +59,12 @@ class StudyStatus:
         return out
 
 
-def study_status(warehouse=None) -> StudyStatus:
-    """Read the counts from a read-only connection."""
-    with Warehouse.open(warehouse, read_only=True) as wh:
-        sections = status_counts(wh)
-        stale = None
-        if "experiments" in sections:
-            from hopstudy.analysis import analysis_is_stale
+def study_status(wh: Warehouse) -> StudyStatus:
+    """The counts of an open warehouse (the CLI opens it read-only)."""
+    sections = status_counts(wh)
+    stale = None
+    if "experiments" in sections:
+        from hopstudy.analysis import analysis_is_stale
 
-            stale = analysis_is_stale(wh)
-        return StudyStatus(str(wh.path), sections, stale)
+        stale = analysis_is_stale(wh)
+    return StudyStatus(str(wh.path), sections, stale)

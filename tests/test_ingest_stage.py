@@ -17,10 +17,10 @@ import pytest
 from conftest import ROOT, fixture_path, run_cli
 
 from hopstudy.errors import HopstudyError, WarehouseBusy
-from hopstudy.ingest.stage import ingest_paths, plan_vs_actual
+from hopstudy.ingest.stage import ingest_paths
 from hopstudy.plan import make_plan, store_plan
 from hopstudy.store.db import Warehouse
-from hopstudy.store.plan_sql import save_plan, save_protocol
+from hopstudy.store.plan_sql import plan_vs_actual, save_plan, save_protocol
 from hopstudy.synth.potlog import PotDamage, parametric_apex_com_m, write_pot_log
 from hopstudy.synth.study import StudyEffects, write_study
 

@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 
 from hopstudy.errors import HopstudyError
+from hopstudy.predict import predict_protocol, store_results, sweep_file
 from hopstudy.sim import sweep
 from hopstudy.sim.model import SimPoint, simulate_jump
 from hopstudy.sim.sweep import (
@@ -19,10 +20,8 @@ from hopstudy.sim.sweep import (
     apply_calibration,
     calibration_offsets,
     figure2_grid,
-    predict_protocol,
     read_grid,
     run_sweep,
-    sweep_file,
 )
 from hopstudy.store import sim_sql
 from hopstudy.store.db import Warehouse
@@ -137,7 +136,7 @@ def test_predict_protocol_stores_conditions(tmp_path):
     conditions = [Cond("ce-s", 0.038, 835.36, "CE", None), Cond("ad-s", 0.038, 835.36, "AD", 517.67),
                   Cond("ce-l", 0.051, 835.36, "CE", None)]
     with Warehouse.open(tmp_path / "wh.duckdb") as wh:
-        pred = predict_protocol(conditions, wh)
+        pred = predict_protocol(wh, conditions)
         stored = sim_sql.load_predictions(wh, run_id=pred["run_id"].iloc[0])
     assert pred["condition_id"].tolist() == ["ce-s", "ad-s", "ce-l"]
     assert (pred["status"] == "ok").all() and pred.loc[1, "joules"] < pred.loc[0, "joules"]
@@ -151,7 +150,7 @@ def test_predict_protocol_stores_conditions(tmp_path):
 
 def test_predict_protocol_runs_the_papers_24_conditions(protocol, tmp_path):
     with Warehouse.open(tmp_path / "wh.duckdb") as wh:
-        pred = predict_protocol(protocol, wh)
+        pred = predict_protocol(wh, protocol)
         n = wh.con.execute("SELECT count(*) FROM predictions WHERE status = 'ok'").fetchone()[0]
     assert len(pred) == 24 and n == 24
     ce = pred[pred["ad_coefficient_kg_per_s"].isna()]
@@ -163,7 +162,7 @@ def test_sweep_file_writes_csv_and_warehouse_and_calibration_round_trips(tmp_pat
                            f"0.038,835.36,0,{FAST}\n0.051,835.36,0,{FAST}\n0.038,835.36,517.67,{FAST}\n"
                            f"0.038,1091.36,0,{FAST}\n0.038,835.36,0,{FAST * 2}\n")
     with Warehouse.open(tmp_path / "wh.duckdb") as wh:
-        run = sweep_file(path, tmp_path / "out" / "results.csv", wh=wh, mode="published")
+        run = sweep_file(wh, path, tmp_path / "out" / "results.csv", mode="published")
         written = pd.read_csv(run.out_path)
         assert list(written.columns) == ["foot_radius_m", "extension_stiffness_n_per_m",
                                          "ad_coefficient_kg_per_s", "dt_s", *RESULT_COLUMNS]
@@ -185,7 +184,7 @@ def test_sweep_file_writes_csv_and_warehouse_and_calibration_round_trips(tmp_pat
         again = sim_sql.load_predictions(wh, run_id=run.run_id)
         np.testing.assert_allclose(again["calibrated_joules"], shifted["calibrated_joules"], rtol=1e-12)
         with pytest.raises(HopstudyError, match="already stored"):
-            sim_sql.save_predictions(wh, run.results, run_id=run.run_id, sweep_name="grid", mode="published")
+            store_results(wh, run.results, run.run_id, "grid", "published")
     with pytest.raises(HopstudyError, match="no simulated CE jump at extension stiffness 999"):
         calibration_offsets(run.results, {999.0: 1.0})
 
@@ -194,7 +193,7 @@ def test_named_grid_and_bad_mode(tmp_path):
     with pytest.raises(HopstudyError, match="mode 'fast'"):
         run_sweep(figure2_grid().head(1), mode="fast", progress=False)
     with pytest.raises(HopstudyError, match="no such grid file"):
-        sweep_file(tmp_path / "figure3.csv")
+        sweep_file(None, tmp_path / "figure3.csv")
 
 
 def test_figure2_summary_finds_saving_elbow_and_low_jumps():

@@ -225,6 +225,29 @@ def test_f_test_flips_student_to_welch_and_changes_conclusion():
     assert strict.test == "student" and strict.pvalue < 0.05
 
 
+def test_compare_two_procedure_reports_the_declared_test_with_its_interval():
+    """A protocol may declare Welch (or Student) for every comparison: the reported test, statistic,
+    p, df and mean-difference CI are then that test's, whatever the F-test says."""
+    a, b = sample(40, 0.0, 1.0), sample(8, 3.5, 5.0)
+    student = compare_two(a, b, procedure="student")
+    ref = stats.ttest_ind(a, b, equal_var=True)
+    assert student.test == "student" and student.f_test.pvalue < 0.05
+    assert student.pvalue == student.student_pvalue == pytest.approx(ref.pvalue, rel=1e-10)
+    assert student.df == 46.0
+    ci = ref.confidence_interval(0.95)
+    assert (student.mean_diff_ci_low, student.mean_diff_ci_high) == pytest.approx((ci.low, ci.high), rel=1e-10)
+    c, d = sample(12, 10.0, 1.0), sample(10, 11.2, 1.2)
+    welch = compare_two(c, d, alpha=0.1, procedure="welch")
+    ref = stats.ttest_ind(c, d, equal_var=False)
+    assert welch.test == "welch" and welch.f_test.pvalue >= 0.1
+    assert welch.statistic == welch.welch_statistic == pytest.approx(ref.statistic, rel=1e-12)
+    ci = ref.confidence_interval(0.90)
+    assert (welch.mean_diff_ci_low, welch.mean_diff_ci_high) == pytest.approx((ci.low, ci.high), rel=1e-10)
+    assert compare_two(c, d).test == "student"
+    with pytest.raises(HopstudyError, match="unknown procedure 'welsh'"):
+        compare_two(c, d, procedure="welsh")
+
+
 def test_compare_two_effect_sizes():
     a, b = sample(15, 12.0, 2.0), sample(20, 10.0, 2.0)
     res = compare_two(a, b)

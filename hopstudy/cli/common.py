@@ -78,3 +78,11 @@ def main(argv: list[str] | None = None) -> None:
             raise
         err.print(f"error: {type(exc).__name__}: {exc} (run with --debug for the traceback)", markup=False)
         sys.exit(2)
+
+
+def with_warehouse(path: Path | None, fn: Callable[..., T], read_only: bool = False) -> T:
+    """Open the warehouse (the pipeline's one opener), run the stage `fn(wh)` on it, close it."""
+    from hopstudy.pipeline import open_warehouse
+
+    with open_warehouse(path, read_only=read_only) as wh:
+        return fn(wh)

@@ -13,7 +13,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from hopstudy.cli.common import WarehouseOpt, app, err, out, protocol_app, stage
+from hopstudy.cli.common import WarehouseOpt, app, err, out, protocol_app, stage, with_warehouse
 
 # `hopstudy sql` limits: enough for any table an analyst reads on screen or pipes to a script, small enough
 # that a runaway query stops long before it takes the machine.
@@ -70,9 +70,14 @@ def plan(
     (days 1-8 stay as they ran; --days counts the new days).
     """
     from hopstudy.plan import plan_study
+    from hopstudy.protocol import load_protocol
 
-    result = stage(lambda: plan_study(protocol, days, per_day, order, seed, per_condition, out_dir, warehouse,
-                                      replan_from, from_day))
+    def run():
+        proto = load_protocol(protocol)
+        return with_warehouse(warehouse, lambda wh: plan_study(
+            wh, proto, days, per_day, order, seed, per_condition, out_dir, replan_from, from_day, protocol))
+
+    result = stage(run)
     out.print(f"plan {result.plan.plan_id}: {len(result.plan.slots)} experiments over {result.plan.days} days"
               f" ({'stored' if result.stored else 'already stored'} in {result.warehouse_path})")
     out.print(f"run sheet: {result.html_path}")
@@ -128,14 +133,9 @@ def export_cmd(
 
     Example: hopstudy export exports/2021-03
     """
-    from hopstudy.store import Warehouse
     from hopstudy.store.transfer import export_warehouse
 
-    def run():
-        with Warehouse.open(warehouse, read_only=True) as wh:
-            return export_warehouse(wh, directory)
-
-    rep = stage(run)
+    rep = stage(lambda: with_warehouse(warehouse, lambda wh: export_warehouse(wh, directory), read_only=True))
     out.print(f"exported {len(rep.tables)} tables ({sum(rep.tables.values())} rows, schema {rep.schema_version})"
               f" to {rep.directory}")
 
@@ -168,7 +168,7 @@ def status(
     """
     from hopstudy.status import study_status
 
-    st = stage(lambda: study_status(warehouse))
+    st = stage(lambda: with_warehouse(warehouse, study_status, read_only=True))
     if fmt == "json":
         typer.echo(json.dumps({"warehouse": st.warehouse, **st.sections, "analysis_stale": st.analysis_stale},
                               default=str))

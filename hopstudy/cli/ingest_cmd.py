@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from hopstudy.cli.common import WarehouseOpt, app, out, stage
+from hopstudy.cli.common import WarehouseOpt, app, out, stage, with_warehouse
 
 
 @app.command()
@@ -39,12 +39,11 @@ def ingest(
     """
     from hopstudy.ingest.stage import ingest_paths
     from hopstudy.protocol import load_protocol
-    from hopstudy.store.db import Warehouse
 
     def run():
         proto = load_protocol(protocol) if protocol else None
-        with Warehouse.open(warehouse) as wh:
-            return ingest_paths(wh, paths, kind=kind, experiment_id=experiment, protocol=proto, raw_root=raw_root)
+        return with_warehouse(warehouse, lambda wh: ingest_paths(wh, paths, kind=kind, experiment_id=experiment,
+                                                                  protocol=proto, raw_root=raw_root))
 
     report = stage(run)
     for f in report.files:

@@ -10,14 +10,8 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from hopstudy.cli.common import WarehouseOpt, app, out, stage
+from hopstudy.cli.common import WarehouseOpt, app, out, stage, with_warehouse
 from hopstudy.errors import HopstudyError
-
-
-def _open(warehouse: Path | None, read_only: bool = False):
-    from hopstudy.store.db import Warehouse
-
-    return Warehouse.open(warehouse, read_only=read_only)
 
 
 @app.command()
@@ -40,8 +34,7 @@ def jumps(
 
     def run():
         proto = load_protocol(protocol) if protocol is not None else None
-        with _open(warehouse) as wh:
-            return segment_all(wh, proto, everything=everything)
+        return with_warehouse(warehouse, lambda wh: segment_all(wh, proto, everything=everything))
 
     report = stage(run)
     segmented = report.n_logs - report.n_kept
@@ -139,23 +132,23 @@ def review(
     if accept_charge is not None or reject_charge is not None:
         decide = charges.accept_charge if accept_charge is not None else charges.reject_charge
         target = accept_charge if accept_charge is not None else reject_charge
-        d = stage(lambda: _with(warehouse, lambda wh: decide(wh, target, who, reason or "")))
+        d = stage(lambda: with_warehouse(warehouse, lambda wh: decide(wh, target, who, reason or "")))
         out.print(f"{d.path}: charge {d.decision} by {d.decided_by} at {d.decided_at:%Y-%m-%d %H:%M:%S} UTC"
                   f" ({d.reason}); flag was: {d.flag_reason}", markup=False)
     elif list_charges:
-        frame = stage(lambda: _with(warehouse, charges.flagged_charges, read_only=True))
+        frame = stage(lambda: with_warehouse(warehouse, charges.flagged_charges, read_only=True))
         _print_charges(frame, fmt)
     elif list_:
-        frame = stage(lambda: _with(warehouse, decisions.review_queue, read_only=True))
+        frame = stage(lambda: with_warehouse(warehouse, decisions.review_queue, read_only=True))
         _print_queue(frame, fmt)
     elif accept is not None:
-        d = stage(lambda: _with(warehouse, lambda wh: decisions.accept(wh, accept, who, reason)))
+        d = stage(lambda: with_warehouse(warehouse, lambda wh: decisions.accept(wh, accept, who, reason)))
         out.print(f"{d.jump_id}: accepted by {d.decided_by} at {d.decided_at:%Y-%m-%d %H:%M:%S} UTC")
     elif reject is not None:
-        d = stage(lambda: _with(warehouse, lambda wh: decisions.reject(wh, reject, who, reason or "")))
+        d = stage(lambda: with_warehouse(warehouse, lambda wh: decisions.reject(wh, reject, who, reason or "")))
         out.print(f"{d.jump_id}: rejected by {d.decided_by} at {d.decided_at:%Y-%m-%d %H:%M:%S} UTC ({d.reason})")
     elif accept_unflagged:
-        r = stage(lambda: _with(warehouse, lambda wh: decisions.accept_unflagged(wh, who)))
+        r = stage(lambda: with_warehouse(warehouse, lambda wh: decisions.accept_unflagged(wh, who)))
         out.print(f"{r.n_accepted} unflagged pending jumps accepted by {r.decided_by}"
                   f" at {r.decided_at:%Y-%m-%d %H:%M:%S} UTC")
     else:
@@ -171,8 +164,3 @@ def _fail(message: str) -> None:
         raise HopstudyError(message)
 
     stage(raise_it)
-
-
-def _with(warehouse: Path | None, fn, read_only: bool = False):
-    with _open(warehouse, read_only=read_only) as wh:
-        return fn(wh)

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from hopstudy.cli.common import WarehouseOpt, app, out, stage
+from hopstudy.cli.common import WarehouseOpt, app, out, stage, with_warehouse
 from hopstudy.demo import DEFAULT_SEED
 
 
@@ -22,13 +22,8 @@ def report(
     Example: hopstudy report --format html,pdf --out reports
     """
     from hopstudy.report import build_report
-    from hopstudy.store import Warehouse
 
-    def run():
-        with Warehouse.open(warehouse) as wh:
-            return build_report(wh, formats=fmt, out_dir=out_dir)
-
-    result = stage(run)
+    result = stage(lambda: with_warehouse(warehouse, lambda wh: build_report(wh, formats=fmt, out_dir=out_dir)))
     for caveat in result.caveats:
         out.print(f"note: {caveat}", markup=False)
     if result.html is not None:

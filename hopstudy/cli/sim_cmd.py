@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from hopstudy.cli.common import WarehouseOpt, app, out, stage
+from hopstudy.cli.common import WarehouseOpt, app, out, stage, with_warehouse
 
 
 @app.command()
@@ -31,8 +31,7 @@ def sweep(
     Example: hopstudy sweep figure2 --out fig2.csv --dask tcp://10.0.0.5:8786
     Example: hopstudy sweep grid.csv --trajectory 1 --out jump1.csv
     """
-    from hopstudy.sim.stage import sweep_file, trajectory_file
-    from hopstudy.store import Warehouse
+    from hopstudy.predict import sweep_file, trajectory_file
 
     if trajectory is not None:
         path = stage(lambda: trajectory_file(grid, trajectory, out_path, mode))
@@ -41,9 +40,8 @@ def sweep(
 
     def run():
         if no_store:
-            return sweep_file(grid, out_path, None, mode, dask)
-        with Warehouse.open(warehouse) as wh:
-            return sweep_file(grid, out_path, wh, mode, dask)
+            return sweep_file(None, grid, out_path, mode, dask)
+        return with_warehouse(warehouse, lambda wh: sweep_file(wh, grid, out_path, mode, dask))
 
     res = stage(run)
     out.print(f"sweep {res.run_id}: {res.n_points} points, {res.n_ok} ok ({mode} mode)"
@@ -63,7 +61,12 @@ def predict(
 
     Example: hopstudy predict protocols/roberts-koditschek-2021.toml --figure2
     """
-    from hopstudy.sim.stage import predict_study
+    from hopstudy.predict import predict_study
+    from hopstudy.protocol import load_protocol
 
-    res = stage(lambda: predict_study(protocol, warehouse, mode, figure2, dask))
+    def run():
+        proto = load_protocol(protocol)
+        return with_warehouse(warehouse, lambda wh: predict_study(wh, proto, protocol, mode, figure2, dask))
+
+    res = stage(run)
     out.print(res.summary)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from hopstudy.cli.common import WarehouseOpt, app, out, stage
+from hopstudy.cli.common import WarehouseOpt, app, out, stage, with_warehouse
 
 
 @app.command()
@@ -12,14 +12,9 @@ def analyze(warehouse: WarehouseOpt = None) -> None:
 
     Example: hopstudy analyze --warehouse warehouse/hopstudy.duckdb
     """
-    from hopstudy.analysis import analyze as run_analysis
-    from hopstudy.store.db import Warehouse
+    from hopstudy import analysis
 
-    def run():
-        with Warehouse.open(warehouse) as wh:
-            return run_analysis(wh)
-
-    report = stage(run)
+    report = stage(lambda: with_warehouse(warehouse, analysis.analyze))
     out.print(f"analysis run {report.analysis_run_id} (protocol {report.protocol_id}, alpha {report.alpha:g},"
               f" {report.two_sample_procedure}) in {report.elapsed_s:.2f} s")
     out.print(f"inputs: {report.n_experiments_used} experiments used, {report.n_experiments_excluded} excluded,"

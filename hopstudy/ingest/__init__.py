@@ -1,5 +1,2 @@
-"""Ingest: one pure reader per raw format, kind detection, and the stage that stores them."""
-
-from hopstudy.ingest.stage import FileResult, IngestReport, ingest_paths, plan_vs_actual
-
-__all__ = ["FileResult", "IngestReport", "ingest_paths", "plan_vs_actual"]
+"""The raw-format readers: one pure file parser per format and kind detection. They take bytes or
+paths and return typed values; they never touch the warehouse (the ingest stage stores what they read)."""

@@ -29,7 +29,7 @@ from hopstudy.ingest.stringpot import REASONS, parse_header, read_pot_log
 from hopstudy.protocol import Protocol
 from hopstudy.store import ingest_sql
 from hopstudy.store.db import Warehouse
-from hopstudy.store.plan_sql import load_protocol_json, plan_slots
+from hopstudy.store.plan_sql import load_protocol_json, plan_protocol_id, plan_slots, plan_vs_actual
 
 _ORDER = {"passive": 0, "charger": 1, "pot": 2, "sheet": 3}
 
@@ -174,9 +174,7 @@ def _protocol(ctx: _Context) -> Protocol:
         stored = None
         slots = _slots(ctx)
         if not slots.empty:
-            pid = ctx.wh.con.execute("SELECT protocol_id FROM plans WHERE plan_id = ?",
-                                     [slots["plan_id"].iloc[0]]).fetchone()[0]
-            stored = load_protocol_json(ctx.wh, pid)
+            stored = load_protocol_json(ctx.wh, plan_protocol_id(ctx.wh, slots["plan_id"].iloc[0]))
         if stored is None:
             stored = load_protocol_json(ctx.wh)
         if stored is None:
@@ -202,9 +200,7 @@ def _slots(ctx: _Context) -> pd.DataFrame:
 def _unchanged(ctx: _Context, raw: _Raw, kind: str) -> FileResult | None:
     cur = ingest_sql.current_version(ctx.wh, raw.path)
     if cur and cur[0] == raw.sha256:
-        row = ctx.wh.con.execute(
-            "SELECT lines_total, lines_damaged, experiment_id FROM raw_files WHERE path = ? AND status = 'current'",
-            [raw.path]).fetchone()
+        row = ingest_sql.current_line_counts(ctx.wh, raw.path)
         return FileResult(raw.path, kind, raw.sha256, "unchanged", cur[1], int(row[0]), int(row[1]), row[2])
     return None
 
@@ -702,35 +698,3 @@ def describe_changes(before: pd.DataFrame, after: pd.DataFrame) -> tuple[str, ..
         if parts:
             out.append(f"{runs([k])}: " + "; ".join(parts))
     return tuple(out)
-
-
-def plan_vs_actual(wh: Warehouse, plan_id: str | None = None) -> pd.DataFrame:
-    """Planned slots against the current runs: ran / missing / unplanned / repeated / reordered."""
-    slots = plan_slots(wh, plan_id)
-    runs = ingest_sql.experiments_current(wh)
-    cols = ["experiment_id", "plan_id", "day", "slot", "condition_id", "runs", "first_date", "status"]
-    out = []
-    if not slots.empty:
-        ran = runs[runs["plan_id"].notna()] if not runs.empty else runs
-        counts = ran.groupby("experiment_id").size().to_dict() if not ran.empty else {}
-        first = ran.groupby("experiment_id")["date"].min().to_dict() if not ran.empty else {}
-        order = {}
-        if not ran.empty:
-            firsts = ran.sort_values(["date", "source_sha256", "line_no"]).drop_duplicates("experiment_id")
-            order = {e: i for i, e in enumerate(firsts["experiment_id"])}
-        for day, group in slots.groupby("day"):
-            done = group[group["experiment_id"].isin(order)]
-            actual = sorted(done["experiment_id"], key=order.get)
-            planned = list(done.sort_values("slot")["experiment_id"])
-            moved = {a for a, b in zip(actual, planned) if a != b}
-            for _, s in group.iterrows():
-                e = s["experiment_id"]
-                n = int(counts.get(e, 0))
-                status = ("missing" if n == 0 else "repeated" if n > 1 else "reordered" if e in moved else "ran")
-                out.append([e, s["plan_id"], int(day), int(s["slot"]), s["condition_id"], n, first.get(e), status])
-    if not runs.empty:
-        extra = runs[runs["plan_id"].isna()]
-        for e, group in extra.groupby("experiment_id", sort=False):
-            out.append([e, None, None, None, group["condition_id"].iloc[0], len(group), group["date"].min(),
-                        "unplanned"])
-    return pd.DataFrame(out, columns=cols)

@@ -16,7 +16,8 @@ import numpy as np
 import pandas as pd
 
 from hopstudy import __version__
-from hopstudy.errors import HopstudyError
+from hopstudy.energy import PassiveFit, fit_passive
+from hopstudy.protocol import Protocol
 from hopstudy.report import figures
 from hopstudy.report.tables import (
     AD,
@@ -36,7 +37,7 @@ from hopstudy.report.tables import (
     fmt_ci,
     sort_design,
 )
-from hopstudy.store import report_sql
+from hopstudy.store import plan_sql, report_sql
 
 SECTIONS = (
     ("study", "Study and protocol"),
@@ -85,14 +86,14 @@ def _ad_or_zero(df: pd.DataFrame) -> pd.Series:
     return pd.to_numeric(df["ad_coefficient_kg_per_s"], errors="coerce").fillna(0.0)
 
 
-def _protocol_section(wh, proto: dict | None, plan: dict | None) -> dict:
-    if proto is None:
+def _stored_protocol(proto: dict | None) -> Protocol | None:
+    """The stored protocol version, validated (its fields and conversions, not a raw dict)."""
+    return None if proto is None else Protocol.model_validate(json.loads(proto["content_json"]))
+
+
+def _protocol_section(wh, proto: dict | None, protocol: Protocol | None, plan: dict | None) -> dict:
+    if proto is None or protocol is None:
         return {"present": False}
-    content = json.loads(proto["content_json"])
-    battery = content.get("battery", {})
-    exp = content.get("experiment", {})
-    factors = content.get("factors", {})
-    conv = content.get("conversions", {})
     conds = report_sql.conditions(wh, proto["protocol_id"])
     table = build_table(
         "conditions", "Conditions", conds,
@@ -100,32 +101,31 @@ def _protocol_section(wh, proto: dict | None, plan: dict | None) -> dict:
          ("extension_stiffness_n_per_m", "k extension (N/m)", F2), ("controller", "controller", T),
          ("ad_gain", "AD gain", T), ("ad_coefficient_kg_per_s", "d_AD (kg/s)", F2)],
         caption="Every condition of the design with the stiffness and damping converted by the protocol's fits.")
+    battery, exp, factors, conv = protocol.battery, protocol.experiment, protocol.factors, protocol.conversions
     return {
         "present": True,
         "protocol_id": proto["protocol_id"],
         "sha256": proto["sha256"],
-        "title": proto.get("title") or content.get("study", {}).get("title", ""),
-        "reference": content.get("study", {}).get("reference", ""),
+        "title": proto.get("title") or protocol.study.title,
+        "reference": protocol.study.reference,
         "source_path": proto.get("source_path") or "",
-        "conversion_voltage_v": battery.get("conversion_voltage_v"),
-        "storage_voltage_v": battery.get("storage_voltage_v"),
-        "cells": battery.get("cells"),
-        "chemistry": battery.get("chemistry"),
-        "jumps": exp.get("jumps"),
-        "duration_min": exp.get("duration_min"),
-        "start_mark_m": exp.get("start_mark_m"),
-        "feet": ", ".join(f"{float(f) * 1000:g} mm" for f in factors.get("foot_radius_m", [])),
-        "ext_gains": ", ".join(f"{g:g}" for g in factors.get("extension_gains", [])),
-        "ad_gains": ", ".join(f"{g:g}" for g in factors.get("ad_gains", [])),
-        "stiffness_fit": f"k = {conv.get('stiffness', {}).get('slope_n_per_m', 0):g} g_k + "
-                         f"{conv.get('stiffness', {}).get('intercept_n_per_m', 0):g} N/m",
-        "damping_fit": f"d = {conv.get('damping', {}).get('slope_kg_per_s', 0):g} g_d + "
-                       f"{conv.get('damping', {}).get('intercept_kg_per_s', 0):g} kg/s",
-        "alpha": content.get("analysis", {}).get("alpha", 0.05),
-        "planned": content.get("analysis", {}).get("planned", []),
-        "min_per_condition": content.get("schedule", {}).get("min_experiments_per_condition"),
-        "bed": content.get("bed", {}),
-        "robot": content.get("robot", {}),
+        "conversion_voltage_v": battery.conversion_voltage_v,
+        "storage_voltage_v": battery.storage_voltage_v,
+        "cells": battery.cells,
+        "chemistry": battery.chemistry,
+        "jumps": exp.jumps,
+        "duration_min": exp.duration_min,
+        "start_mark_m": exp.start_mark_m,
+        "feet": ", ".join(f"{float(f) * 1000:g} mm" for f in factors.foot_radius_m),
+        "ext_gains": ", ".join(f"{g:g}" for g in factors.extension_gains),
+        "ad_gains": ", ".join(f"{g:g}" for g in factors.ad_gains),
+        "stiffness_fit": f"k = {conv.stiffness.slope_n_per_m:g} g_k + {conv.stiffness.intercept_n_per_m:g} N/m",
+        "damping_fit": f"d = {conv.damping.slope_kg_per_s:g} g_d + {conv.damping.intercept_kg_per_s:g} kg/s",
+        "alpha": protocol.analysis.alpha,
+        "planned": list(protocol.analysis.planned),
+        "min_per_condition": protocol.schedule.min_experiments_per_condition,
+        "bed": protocol.bed,
+        "robot": protocol.robot,
         "n_conditions": len(conds),
         "conditions_table": table,
         "plan": plan,
@@ -135,13 +135,8 @@ def _protocol_section(wh, proto: dict | None, plan: dict | None) -> dict:
 def _plan_section(wh, plan: dict | None) -> dict:
     if plan is None:
         return {"present": False, "text": "No plan is stored: run `hopstudy plan PROTOCOL ...`."}
-    try:
-        from hopstudy.ingest.stage import plan_vs_actual
-
-        pva = plan_vs_actual(wh, plan["plan_id"])
-    except ImportError:
-        pva = None
-    if pva is None or pva.empty or not (pva["runs"] > 0).any():
+    pva = plan_sql.plan_vs_actual(wh, plan["plan_id"])
+    if pva.empty or not (pva["runs"] > 0).any():
         return {"present": True, "plan": plan, "counts": [], "text": "Nothing has been ingested against the plan yet.",
                 "deviations": build_table("deviations", "Deviations", None, [], missing="No runs recorded yet.")}
     counts = pva["status"].value_counts()
@@ -454,8 +449,8 @@ def _predictions_section(wh, known: set[str], energy: pd.DataFrame | None, apex:
     if info["present"] and energy is not None and not energy.empty:
         pred = pred.copy()
         if pred["calibrated_joules"].isna().all():
-            pred, note = _calibrate_here(wh, pred)
-            info["calibration_note"] = note
+            info["calibration_note"] = ("Not calibrated: these predictions were made before any CE experiment was"
+                                        " measured; run `hopstudy predict PROTOCOL` again to calibrate them.")
         else:
             info["calibration_note"] = "Calibration offsets as stored with the predictions."
         merged = energy.merge(pred[["condition_id", "joules", "calibration_offset_j", "calibrated_joules", "apex_m",
@@ -514,21 +509,6 @@ def _any_sweep(wh, known: set[str]) -> pd.DataFrame | None:
     return df
 
 
-def _calibrate_here(wh, pred: pd.DataFrame) -> tuple[pd.DataFrame, str]:
-    from hopstudy.sim.sweep import apply_calibration, calibration_offsets
-    from hopstudy.store import sim_sql
-
-    means = sim_sql.measured_ce_means(wh)
-    if not means:
-        return pred, "No measured CE experiments yet: no calibration possible."
-    try:
-        offsets = calibration_offsets(pred, means)
-    except HopstudyError as exc:
-        return pred, f"Calibration not possible: {exc}"
-    text = "; ".join(f"{k:.0f} N/m: {v:+.2f} J" for k, v in sorted(offsets.items()))
-    return apply_calibration(pred, offsets), f"Offsets computed for this report from the measured CE means ({text})."
-
-
 def _predicted_savings(rows: pd.DataFrame, table4: pd.DataFrame | None) -> pd.DataFrame | None:
     out = []
     for (foot, k), g in rows.groupby(["foot_radius_m", "extension_stiffness_n_per_m"]):
@@ -550,32 +530,36 @@ def _predicted_savings(rows: pd.DataFrame, table4: pd.DataFrame | None) -> pd.Da
     return sort_design(pd.DataFrame(out)) if out else None
 
 
-def _trajectories(proto: dict | None, mode: str | None) -> dict:
-    """Simulated CE and AD jumps for Figures 1 and 8: the smallest foot, the softest extension spring and
-    the middle AD coefficient of the protocol (the paper's example condition)."""
-    if proto is None:
+def _trajectories(wh, known: set[str], protocol: Protocol | None, run_id: str | None) -> dict:
+    """The example CE and AD jumps of Figures 1 and 8 (the smallest foot, the softest extension spring and
+    the middle AD coefficient), as `hopstudy predict` stored them with its run `run_id`."""
+    stored = report_sql.example_jumps(wh, known, run_id)
+    if stored is None:
         return {}
-    from hopstudy.sim.model import SimPoint, trajectory
+    jumps, samples, grid = stored
+    by = {r["controller"]: r for r in jumps.to_dict("records")}
+    if set(by) != {"CE", "AD"}:
+        return {}
+    ce, ad = (samples[samples["controller"] == c].drop(columns=["run_id", "controller", "sample_index"])
+              .reset_index(drop=True) for c in ("CE", "AD"))
+    x_f = grid.drop_duplicates("depth_index").sort_values("depth_index")["x_f_m"].to_numpy()
+    v_f = grid.drop_duplicates("velocity_index").sort_values("velocity_index")["v_f_m_per_s"].to_numpy()
+    power = grid.sort_values(["depth_index", "velocity_index"])["power_w"].to_numpy().reshape(len(x_f), len(v_f))
+    leg = protocol.robot.leg_neutral_m if protocol is not None else 0.27
+    return {"ce": ce, "ad": ad, "ground": (x_f, v_f, power), "foot": float(by["CE"]["foot_radius_m"]),
+            "k": float(by["CE"]["extension_stiffness_n_per_m"]), "d": float(by["AD"]["ad_coefficient_kg_per_s"]),
+            "mode": str(by["CE"]["mode"]), "ce_j": by["CE"]["joules"], "ad_j": by["AD"]["joules"],
+            "ce_depth": by["CE"]["max_depth_m"], "ad_depth": by["AD"]["max_depth_m"],
+            "ce_ground": by["CE"]["ground_j"], "ad_ground": by["AD"]["ground_j"], "leg": float(leg)}
 
-    content = json.loads(proto["content_json"])
-    feet = content.get("factors", {}).get("foot_radius_m", [])
-    conv = content.get("conversions", {})
-    gains = content.get("factors", {}).get("extension_gains", [])
-    ad_gains = sorted(content.get("factors", {}).get("ad_gains", []))
-    if not feet or not gains or not ad_gains:
-        return {}
-    foot = float(min(feet))
-    k = min(conv["stiffness"]["slope_n_per_m"] * g + conv["stiffness"]["intercept_n_per_m"] for g in gains)
-    g_mid = ad_gains[len(ad_gains) // 2]
-    d = conv["damping"]["slope_kg_per_s"] * g_mid + conv["damping"]["intercept_kg_per_s"]
-    mode = mode or "paper"
-    ce = trajectory(SimPoint(foot, float(k), 0.0), mode=mode, every_s=2e-4)
-    ad = trajectory(SimPoint(foot, float(k), float(d)), mode=mode, every_s=2e-4)
-    return {"ce": ce, "ad": ad, "foot": foot, "k": float(k), "d": float(d), "mode": mode,
-            "ce_j": ce.attrs["jump"]["joules"], "ad_j": ad.attrs["jump"]["joules"],
-            "ce_depth": ce.attrs["jump"]["max_depth_m"], "ad_depth": ad.attrs["jump"]["max_depth_m"],
-            "ce_ground": ce.attrs["jump"]["ground_j"], "ad_ground": ad.attrs["jump"]["ground_j"],
-            "leg": float(content.get("robot", {}).get("leg_neutral_m", 0.27))}
+
+def _passive_fit(fit: dict | None, points: pd.DataFrame | None, duration_min: float) -> PassiveFit | None:
+    """The passive-draw fit in force as a PassiveFit (its line and prediction band), from the calibration
+    points behind it; None without a fit."""
+    if not fit or points is None or len(points) < 2:
+        return None
+    return fit_passive(points["duration_min"], points["charged_mah"], at_duration_min=duration_min, min_points=2,
+                       min_r_squared=0.0, source="the stored passive-draw calibration")
 
 
 def _relative_paths(raw: pd.DataFrame | None) -> tuple[pd.DataFrame | None, str]:
@@ -661,7 +645,7 @@ def _headline(tables: dict[str, pd.DataFrame | None], energy: pd.DataFrame | Non
 
 def collect(wh, now: datetime) -> dict:
     """The template context of the whole report."""
-    known = report_sql.relations(wh)
+    known = wh.relations()
     proto = report_sql.latest_protocol(wh) if "protocols" in known else None
     plan = report_sql.latest_plan(wh) if "plans" in known else None
     stale, stale_text = _analysis_state(wh)
@@ -671,14 +655,15 @@ def collect(wh, now: datetime) -> dict:
         caveats.append(stale_text)
     if proto is None:
         caveats.append("No protocol stored: run `hopstudy plan PROTOCOL ...` first.")
-    protocol = _protocol_section(wh, proto, plan)
+    stored_protocol = _stored_protocol(proto)
+    protocol = _protocol_section(wh, proto, stored_protocol, plan)
     alpha = float(protocol.get("alpha", 0.05)) if protocol["present"] else 0.05
     energy = report_sql.energy_by_condition(wh, known)
     apex = report_sql.apex_by_condition(wh, known)
     predictions = _predictions_section(wh, known, energy, apex, tables, alpha)
     if not predictions["present"]:
         caveats.append("No simulator predictions stored: run `hopstudy predict PROTOCOL`.")
-    traj = _trajectories(proto, predictions["mode"])
+    traj = _trajectories(wh, known, stored_protocol, predictions["run_id"])
     fit, points = report_sql.passive_fit(wh, known)
     duration = float(protocol.get("duration_min") or 12.0) if protocol["present"] else 12.0
     figs = {
@@ -691,9 +676,8 @@ def collect(wh, now: datetime) -> dict:
         "fig2": figures.sweep_figure(predictions["sweep"]),
         "fig8": figures.trajectory_figure(traj.get("ce"), traj.get("ad"), traj.get("leg", 0.27),
                                           _traj_caption(traj)) if traj else figures.trajectory_figure(None, None, 0.27, ""),
-        "fig1": figures.ground_power_figure(traj.get("ce"), traj.get("ad"), traj.get("foot", 0.038),
-                                            _traj_caption(traj)) if traj else figures.ground_power_figure(None, None, 0.038, ""),
-        "passive": figures.passive_fit_figure(points, fit, duration),
+        "fig1": figures.ground_power_figure(traj.get("ce"), traj.get("ad"), traj.get("ground"), _traj_caption(traj)),
+        "passive": figures.passive_fit_figure(points, _passive_fit(fit, points, duration), duration),
         "predictions": figures.predictions_figure(predictions["fig_rows"]),
     }
     title = protocol.get("title") if protocol["present"] else "hopstudy report"
@@ -716,7 +700,7 @@ def collect(wh, now: datetime) -> dict:
         "heights": _heights_table(tables, alpha),
         "models": _model_tables(tables, alpha),
         "predictions": predictions,
-        "traj": {k: v for k, v in traj.items() if k not in ("ce", "ad")},
+        "traj": {k: v for k, v in traj.items() if k not in ("ce", "ad", "ground")},
         "passive": {"fit": fit, "n_points": 0 if points is None else len(points), "duration_min": duration},
         "figures": figs,
         "provenance": _provenance(wh, known, plan, proto, now, tables.get("analysis_runs")),

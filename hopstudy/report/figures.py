@@ -21,6 +21,8 @@ import numpy as np
 import pandas as pd
 from matplotlib.ticker import MaxNLocator
 
+from hopstudy.energy import PassiveFit
+
 FOOT_COLOURS = ("#1f4e8c", "#d0641c", "#2e7d32", "#7b1fa2")
 STIFFNESS_STYLES = ("-", "--", ":", "-.")
 FIGURE_WIDTH_IN = 6.6
@@ -220,36 +222,16 @@ def trajectory_figure(ce: pd.DataFrame | None, ad: pd.DataFrame | None, leg_leng
     return _svg(fig, name)
 
 
-def ground_power_grid(radius_m: float, depth_max_m: float, speed_max_m_per_s: float, n: int = 90,
-                      kg_scale: float = 1.0, bg_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Paper Eq. 2 over foot depth x foot velocity: P = -(k_g(x_f) |v_f| + d_g(x_f) |v_f|^3) while the foot
-    intrudes (v_f < 0), zero when it withdraws (the bed has no restoring force). Returns (x_f, v_f, P)."""
-    from hopstudy.sim import kernel
-
-    depths = np.linspace(0.0, depth_max_m, n)
-    velocities = np.linspace(-speed_max_m_per_s, 0.25 * speed_max_m_per_s, n)
-    f_k = np.empty(n)
-    d_g = np.empty(n)
-    for i, z in enumerate(depths):
-        terms = kernel.ground_terms(float(z), float(radius_m))
-        f_k[i] = kg_scale * terms[3]
-        d_g[i] = bg_scale * terms[6]
-    v = velocities[None, :]
-    speed = np.where(v < 0, -v, 0.0)
-    power = -(f_k[:, None] * speed + d_g[:, None] * speed ** 3)
-    return -depths, velocities, power
-
-
-def ground_power_figure(ce: pd.DataFrame | None, ad: pd.DataFrame | None, radius_m: float, caption: str,
+def ground_power_figure(ce: pd.DataFrame | None, ad: pd.DataFrame | None,
+                        ground: tuple[np.ndarray, np.ndarray, np.ndarray] | None, caption: str,
                         name: str = "fig1-ground-power") -> str:
     """The ground's power function (paper Eq. 2) as filled contours over foot position x foot velocity,
-    with the CE and AD stance trajectories through it (paper Figure 1)."""
-    if ce is None or ad is None or ce.empty or ad.empty:
+    with the CE and AD stance trajectories through it (paper Figure 1). `ground` is (x_f, v_f, P[i, j])
+    as the predict stage stored it."""
+    if ce is None or ad is None or ce.empty or ad.empty or ground is None:
         return _empty(name, "No simulated trajectory available.")
     stance = [t[t["phase"] == "stance"] for t in (ce, ad)]
-    depth_max = max(0.01, 1.1 * max(float(-s["x_f_m"].min()) for s in stance))
-    speed_max = max(0.2, 1.05 * max(float(-s["v_f_m_per_s"].min()) for s in stance))
-    x_f, v_f, power = ground_power_grid(radius_m, depth_max, speed_max)
+    x_f, v_f, power = ground
     fig, axes = _figure(3.4)
     ax = axes[0, 0]
     floor = float(np.percentile(power, 2))
@@ -273,34 +255,26 @@ def ground_power_figure(ce: pd.DataFrame | None, ad: pd.DataFrame | None, radius
     return _svg(fig, name)
 
 
-def passive_fit_figure(points: pd.DataFrame | None, fit: dict | None, planned_duration_min: float,
+def passive_fit_figure(points: pd.DataFrame | None, fit: PassiveFit | None, planned_duration_min: float,
                        name: str = "fig-passive-draw") -> str:
     """Charge drawn with the robot idle against duration, with the fitted line and its prediction band;
     the protocol's experiment duration is marked (raw-formats section 4)."""
-    if points is None or points.empty or not fit:
+    if points is None or points.empty or fit is None:
         return _empty(name, "No passive-draw calibration ingested yet.")
     fig, axes = _figure(2.7)
     ax = axes[0, 0]
     _apply_rc(ax)
     x = points["duration_min"].to_numpy(dtype=float)
     y = points["charged_mah"].to_numpy(dtype=float)
-    a, b = float(fit["a_mah"]), float(fit["b_mah_per_min"])
     grid = np.linspace(0.0, max(x.max(), planned_duration_min) * 1.05, 100)
-    if len(x) > 2:
-        resid = y - (a + b * x)
-        s = math.sqrt(float(np.sum((resid - resid.mean()) ** 2)) / (len(x) - 2))
-        xm = x.mean()
-        sxx = float(np.sum((x - xm) ** 2))
-        from scipy import stats as _st
-
-        t = _st.t.ppf(0.975, len(x) - 2)
-        half = t * s * np.sqrt(1 + 1 / len(x) + (grid - xm) ** 2 / sxx) if sxx > 0 else np.zeros_like(grid)
-        ax.fill_between(grid, a + b * grid - half, a + b * grid + half, color="#1f4e8c", alpha=0.15,
-                        label="95% prediction band")
-    ax.plot(grid, a + b * grid, color="#1f4e8c", lw=1.3,
-            label=f"fit: {a:.2f} mAh + {b:.3f} mAh/min x t (R\u00b2 = {float(fit['r_squared']):.4f})")
+    line = fit.at(grid)
+    band = fit.prediction_band(grid)
+    if band is not None:
+        ax.fill_between(grid, band[0], band[1], color="#1f4e8c", alpha=0.15, label="95% prediction band")
+    ax.plot(grid, line, color="#1f4e8c", lw=1.3,
+            label=f"fit: {fit.a_mah:.2f} mAh + {fit.b_mah_per_min:.3f} mAh/min x t (R\u00b2 = {fit.r_squared:.4f})")
     ax.plot(x, y, "o", color="#d0641c", ms=4.5, label=f"calibration runs (n = {len(x)})")
-    p = a + b * planned_duration_min
+    p = fit.at(planned_duration_min)
     ax.plot([planned_duration_min], [p], marker="D", color="black", ms=5, ls="none",
             label=f"experiment ({planned_duration_min:g} min): {p:.1f} mAh")
     ax.set_xlabel("duration with the robot idle (min)")

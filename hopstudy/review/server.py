@@ -33,6 +33,7 @@ import numpy as np
 import pandas as pd
 
 from hopstudy.errors import HopstudyError, WarehouseBusy
+from hopstudy.pipeline import open_warehouse
 from hopstudy.review import decisions
 from hopstudy.store import jumps_sql
 from hopstudy.store.db import Warehouse
@@ -221,7 +222,7 @@ class _ShortWarehouse:
             raise HopstudyError(f"{self.server.warehouse_path}: no warehouse here (run `hopstudy ingest` first)")
         self.server.warehouse_lock.acquire()
         try:
-            self.wh = Warehouse.open(self.server.warehouse_path, read_only=False, wait_s=1.5)
+            self.wh = open_warehouse(self.server.warehouse_path, read_only=False, wait_s=1.5)
         except BaseException:
             self.server.warehouse_lock.release()
             raise

@@ -146,3 +146,22 @@ def trajectory(point: SimPoint | Mapping[str, Any], mode: str = "paper", every_s
              "ground_force_n", "ground_power_w", "controller_mode", "k_n_per_m", "d_kg_per_s"]]
     df.attrs["jump"] = result_from_row(out).as_dict()
     return df
+
+
+def ground_power_grid(radius_m: float, depth_max_m: float, speed_max_m_per_s: float, n: int = 90,
+                      kg_scale: float = 1.0, bg_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Paper Eq. 2 over foot depth x foot velocity: P = -(k_g(x_f) |v_f| + d_g(x_f) |v_f|^3) while the foot
+    intrudes (v_f < 0), zero when it withdraws (the bed has no restoring force). Returns (x_f, v_f, P)
+    with P[i, j] at depth x_f[i] and velocity v_f[j] (paper Figure 1)."""
+    depths = np.linspace(0.0, depth_max_m, n)
+    velocities = np.linspace(-speed_max_m_per_s, 0.25 * speed_max_m_per_s, n)
+    f_k = np.empty(n)
+    d_g = np.empty(n)
+    for i, z in enumerate(depths):
+        terms = kernel.ground_terms(float(z), float(radius_m))
+        f_k[i] = kg_scale * terms[3]
+        d_g[i] = bg_scale * terms[6]
+    v = velocities[None, :]
+    speed = np.where(v < 0, -v, 0.0)
+    power = -(f_k[:, None] * speed + d_g[:, None] * speed ** 3)
+    return -depths, velocities, power

@@ -1,4 +1,4 @@
-"""Sweeps of the jump simulator: grids, the sweep CSV contract, Dask, protocol predictions, calibration.
+"""Sweeps of the jump simulator: grids, the sweep CSV contract, Dask, protocol grids, calibration offsets.
 
 Grid CSV (system.md): one point per row, columns foot_radius_m, extension_stiffness_n_per_m,
 ad_coefficient_kg_per_s (0 or empty: CE) and optional kg_scale, bg_scale, v0_m_per_s, dt_s
@@ -12,7 +12,6 @@ import io
 import math
 import uuid
 from collections.abc import Iterable
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -132,9 +131,6 @@ def figure2_grid() -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-NAMED_GRIDS = {"figure2": figure2_grid}
-
-
 def simulate_chunk(params: np.ndarray, published: bool) -> np.ndarray:
     """One Dask task: a block of sweep points on one worker thread."""
     return kernel.jump_batch_serial(np.ascontiguousarray(params, dtype=np.float64), published)
@@ -222,51 +218,8 @@ def run_sweep(grid: pd.DataFrame, mode: str = "paper", dask_address: str | None 
     return results
 
 
-@dataclass(frozen=True)
-class SweepRun:
-    """What `sweep_file` did: the run id, the results (contract columns), where they went."""
-
-    run_id: str
-    results: pd.DataFrame
-    out_path: Path | None
-    n_points: int
-    n_ok: int
-    stored: bool
-
-
 def new_run_id(kind: str = "sweep") -> str:
     return f"{kind}-{datetime.now(UTC):%Y%m%dT%H%M%SZ}-{uuid.uuid4().hex[:8]}"
-
-
-def resolve_grid(grid: str | Path) -> tuple[pd.DataFrame, str]:
-    """A grid CSV path, or the name of a built-in grid ('figure2'); returns (grid, sweep name)."""
-    path = Path(grid)
-    if not path.exists() and str(grid) in NAMED_GRIDS:
-        return NAMED_GRIDS[str(grid)](), str(grid)
-    return read_grid(path), path.stem
-
-
-def sweep_file(grid: str | Path, out_path: str | Path | None = None, wh: Any = None, mode: str = "paper",
-               dask_address: str | None = None, progress: bool = True,
-               sweep_name: str | None = None) -> SweepRun:
-    """The `hopstudy sweep` stage: read a grid (file or built-in name), simulate it, write the results
-    CSV (if `out_path`) and store them in the warehouse's `predictions` table (if `wh`)."""
-    from hopstudy.store import sim_sql
-
-    table, default_name = resolve_grid(grid)
-    is_published(mode)
-    results = run_sweep(table, mode=mode, dask_address=dask_address, progress=progress, detail=True)
-    run_id = new_run_id("sweep")
-    if wh is not None:
-        sim_sql.save_predictions(wh, results, run_id=run_id, sweep_name=sweep_name or default_name, mode=mode)
-    contract = results.drop(columns=list(DETAIL_COLUMNS))
-    written = None
-    if out_path is not None:
-        written = Path(out_path)
-        written.parent.mkdir(parents=True, exist_ok=True)
-        contract.to_csv(written, index=False)
-    return SweepRun(run_id=run_id, results=contract, out_path=written, n_points=len(contract),
-                    n_ok=int((contract["status"] == "ok").sum()), stored=wh is not None)
 
 
 def protocol_grid(conditions: Iterable[Any]) -> pd.DataFrame:
@@ -286,24 +239,6 @@ def protocol_grid(conditions: Iterable[Any]) -> pd.DataFrame:
     if not rows:
         raise HopstudyError("the protocol has no conditions to simulate")
     return pd.DataFrame(rows)
-
-
-def predict_protocol(protocol: Any, wh: Any, mode: str = "paper", progress: bool = False,
-                     dask_address: str | None = None) -> pd.DataFrame:
-    """The `hopstudy predict` stage: every condition of `protocol` (an object with `conditions()`, or an
-    iterable of conditions) through the simulator, stored in `predictions` under one run id.
-    Returns condition_id, the grid columns, the results and run_id."""
-    from hopstudy.store import sim_sql
-
-    conditions = protocol.conditions() if hasattr(protocol, "conditions") else protocol
-    grid = protocol_grid(conditions)
-    results = run_sweep(grid, mode=mode, dask_address=dask_address, progress=progress, detail=True)
-    run_id = new_run_id("predict")
-    name = getattr(protocol, "protocol_id", None) or getattr(protocol, "name", None) or "protocol"
-    if wh is not None:
-        sim_sql.save_predictions(wh, results, run_id=run_id, sweep_name=f"protocol:{name}", mode=mode)
-    results["run_id"] = run_id
-    return results
 
 
 def _is_ce(ad: pd.Series) -> pd.Series:

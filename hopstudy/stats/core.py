@@ -409,9 +409,16 @@ def _t_two_sided(t: float, df: float) -> float:
     return float(2.0 * sps.t.sf(abs(t), df))
 
 
-def compare_two(a: Any, b: Any, alpha: float = 0.05) -> CompareResult:
+PROCEDURES = ("f_test_then_t", "student", "welch")
+
+
+def compare_two(a: Any, b: Any, alpha: float = 0.05, procedure: str = "f_test_then_t") -> CompareResult:
     """Compare a with b as the paper does (section 3.1), with Welch's test and Hedges' g beside it.
-    The mean-difference CI (level 1 - alpha) is that of the test chosen."""
+    `procedure` picks the test reported as `test`/`statistic`/`pvalue`/`df`: the paper's F-test then
+    Student or Welch (default), or always Student, or always Welch (a protocol's declared choice); both
+    t-tests are always computed. The mean-difference CI (level 1 - alpha) is that of the test reported."""
+    if procedure not in PROCEDURES:
+        raise HopstudyError(f"compare_two: unknown procedure {procedure!r} (one of {', '.join(PROCEDURES)})")
     xa, da = _clean(a, "a")
     xb, db = _clean(b, "b")
     dropped = da + db
@@ -442,7 +449,7 @@ def compare_two(a: Any, b: Any, alpha: float = 0.05) -> CompareResult:
     t_w = diff / se_w
     df_w = (va + vb) ** 2 / (va**2 / (sa.n - 1) + vb**2 / (sb.n - 1))
     p_s, p_w = _t_two_sided(t_s, df_s), _t_two_sided(t_w, df_w)
-    student = ftest.pvalue >= alpha
+    student = ftest.pvalue >= alpha if procedure == "f_test_then_t" else procedure == "student"
     t, p, df, se = (t_s, p_s, float(df_s), se_s) if student else (t_w, p_w, df_w, se_w)
     half = float(sps.t.ppf(1.0 - alpha / 2.0, df)) * se
     return CompareResult(test="student" if student else "welch", statistic=t, pvalue=p, df=df,

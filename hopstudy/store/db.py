@@ -139,6 +139,16 @@ class Warehouse:
         return bool(self.con.execute(
             "SELECT count(*) FROM information_schema.tables WHERE table_name = ?", [name]).fetchone()[0])
 
+    def relations(self) -> set[str]:
+        """Names of every table and view (a reader checks a stage's output exists once, not per query)."""
+        return {r[0] for r in self.con.execute("SELECT table_name FROM information_schema.tables").fetchall()}
+
+    def columns(self, name: str) -> list[str]:
+        """Column names of a table or view in order (empty when it does not exist)."""
+        return [r[0] for r in self.con.execute(
+            "SELECT column_name FROM information_schema.columns WHERE table_name = ? ORDER BY ordinal_position",
+            [name]).fetchall()]
+
     @contextmanager
     def registered(self, name: str, data) -> Iterator[duckdb.DuckDBPyConnection]:
         """A DataFrame or Arrow table visible to SQL as `name` for the block (bulk inserts, no row loops)."""

@@ -37,6 +37,14 @@ def current_version(wh: Warehouse, path: str) -> tuple[str, int] | None:
     return (row[0], int(row[1])) if row else None
 
 
+def current_line_counts(wh: Warehouse, path: str) -> tuple[int, int, str | None]:
+    """(lines_total, lines_damaged, experiment_id) of the current version of a path."""
+    row = wh.con.execute(
+        "SELECT lines_total, lines_damaged, experiment_id FROM raw_files WHERE path = ? AND status = 'current'",
+        [path]).fetchone()
+    return int(row[0]), int(row[1]), row[2]
+
+
 def sha_is_current(wh: Warehouse, sha256: str, kind: str) -> str | None:
     """The path under which these bytes are already current, if any."""
     row = wh.con.execute(

@@ -19,13 +19,6 @@ _DETECTION_COLUMNS = (
 )
 
 
-def _has_column(wh: Warehouse, table: str, column: str) -> bool:
-    return bool(wh.con.execute(
-        "SELECT count(*) FROM information_schema.columns WHERE table_name = ? AND column_name = ?",
-        [table, column],
-    ).fetchone()[0])
-
-
 def has_pot_tables(wh: Warehouse) -> bool:
     return all(wh.has_relation(t) for t in ("raw_files", "pot_logs", "pot_samples", "pot_gaps"))
 
@@ -71,7 +64,7 @@ def com_offset_m(wh: Warehouse, source_sha256: str) -> float:
 
 def pot_gaps(wh: Warehouse, source_sha256: str) -> dict[str, np.ndarray]:
     """Dropped-packet gaps of one pot log; `damaged_lines` is 0 where the ingest does not say."""
-    damaged = "damaged_lines" if _has_column(wh, "pot_gaps", "damaged_lines") else "0"
+    damaged = "damaged_lines" if "damaged_lines" in wh.columns("pot_gaps") else "0"
     return wh.con.execute(
         f"SELECT t_before_s, t_after_s, {damaged} AS damaged_lines FROM pot_gaps"
         " WHERE source_sha256 = ? ORDER BY t_before_s", [source_sha256]
@@ -80,7 +73,7 @@ def pot_gaps(wh: Warehouse, source_sha256: str) -> dict[str, np.ndarray]:
 
 def experiment_protocol_ids(wh: Warehouse) -> dict[str, str]:
     """experiment_id -> protocol_id, from the experiment sheets when they are ingested."""
-    if not (wh.has_relation("experiments_raw") and _has_column(wh, "experiments_raw", "protocol_id")):
+    if not (wh.has_relation("experiments_raw") and "protocol_id" in wh.columns("experiments_raw")):
         return {}
     rows = wh.con.execute(
         "SELECT experiment_id, min(protocol_id) FROM experiments_raw WHERE protocol_id IS NOT NULL"
@@ -91,7 +84,7 @@ def experiment_protocol_ids(wh: Warehouse) -> dict[str, str]:
 
 def segmentation_keys(wh: Warehouse) -> dict[str, str]:
     """source_sha256 -> the key its current detections were made with (logs without detections absent)."""
-    if not _has_column(wh, "jump_detections", "segmentation_key"):
+    if "segmentation_key" not in wh.columns("jump_detections"):
         return {}
     return {r[0]: r[1] for r in wh.con.execute(
         "SELECT source_sha256, min(segmentation_key) FROM jump_detections WHERE NOT stale"

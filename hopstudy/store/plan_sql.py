@@ -8,6 +8,7 @@ import pandas as pd
 
 from hopstudy.protocol import Protocol
 from hopstudy.store.db import Warehouse
+from hopstudy.store.ingest_sql import experiments_current
 
 
 def save_protocol(wh: Warehouse, protocol: Protocol, source_path: str | None = None) -> str:
@@ -96,3 +97,35 @@ def ran_counts(wh: Warehouse, plan_id: str, before_day: int) -> dict[str, int]:
 def plan_protocol_id(wh: Warehouse, plan_id: str) -> str | None:
     row = wh.con.execute("SELECT protocol_id FROM plans WHERE plan_id = ?", [plan_id]).fetchone()
     return row[0] if row else None
+
+
+def plan_vs_actual(wh: Warehouse, plan_id: str | None = None) -> pd.DataFrame:
+    """Planned slots against the current runs: ran / missing / unplanned / repeated / reordered."""
+    slots = plan_slots(wh, plan_id)
+    runs = experiments_current(wh)
+    cols = ["experiment_id", "plan_id", "day", "slot", "condition_id", "runs", "first_date", "status"]
+    out = []
+    if not slots.empty:
+        ran = runs[runs["plan_id"].notna()] if not runs.empty else runs
+        counts = ran.groupby("experiment_id").size().to_dict() if not ran.empty else {}
+        first = ran.groupby("experiment_id")["date"].min().to_dict() if not ran.empty else {}
+        order = {}
+        if not ran.empty:
+            firsts = ran.sort_values(["date", "source_sha256", "line_no"]).drop_duplicates("experiment_id")
+            order = {e: i for i, e in enumerate(firsts["experiment_id"])}
+        for day, group in slots.groupby("day"):
+            done = group[group["experiment_id"].isin(order)]
+            actual = sorted(done["experiment_id"], key=order.get)
+            planned = list(done.sort_values("slot")["experiment_id"])
+            moved = {a for a, b in zip(actual, planned) if a != b}
+            for _, s in group.iterrows():
+                e = s["experiment_id"]
+                n = int(counts.get(e, 0))
+                status = ("missing" if n == 0 else "repeated" if n > 1 else "reordered" if e in moved else "ran")
+                out.append([e, s["plan_id"], int(day), int(s["slot"]), s["condition_id"], n, first.get(e), status])
+    if not runs.empty:
+        extra = runs[runs["plan_id"].isna()]
+        for e, group in extra.groupby("experiment_id", sort=False):
+            out.append([e, None, None, None, group["condition_id"].iloc[0], len(group), group["date"].min(),
+                        "unplanned"])
+    return pd.DataFrame(out, columns=cols)

@@ -11,15 +11,9 @@ import pandas as pd
 from hopstudy.store.db import Warehouse
 
 
-def relations(wh: Warehouse) -> set[str]:
-    """Names of the tables and views in the warehouse."""
-    rows = wh.con.execute("SELECT table_name FROM information_schema.tables").fetchall()
-    return {r[0] for r in rows}
-
-
 def read_relation(wh: Warehouse, name: str, known: set[str] | None = None) -> pd.DataFrame | None:
     """All rows of one table or view (None when it does not exist)."""
-    known = relations(wh) if known is None else known
+    known = wh.relations() if known is None else known
     if name not in known:
         return None
     return wh.con.execute(f'SELECT * FROM "{name}"').df()
@@ -140,6 +134,22 @@ def passive_fit(wh: Warehouse, known: set[str]) -> tuple[dict | None, pd.DataFra
     return fit, points
 
 
+def example_jumps(wh: Warehouse, known: set[str], run_id: str | None) -> tuple[pd.DataFrame, pd.DataFrame,
+                                                                             pd.DataFrame] | None:
+    """The example jumps stored with prediction run `run_id`: (one row per jump, their samples in time
+    order, the ground-power grid); None when that run stored none."""
+    if run_id is None or not {"example_jumps", "example_jump_samples", "ground_power_grid"} <= known:
+        return None
+    jumps = wh.con.execute("SELECT * FROM example_jumps WHERE run_id = ? ORDER BY controller", [run_id]).df()
+    if jumps.empty:
+        return None
+    samples = wh.con.execute("SELECT * FROM example_jump_samples WHERE run_id = ? ORDER BY controller, sample_index",
+                             [run_id]).df()
+    grid = wh.con.execute("SELECT * FROM ground_power_grid WHERE run_id = ? ORDER BY depth_index, velocity_index",
+                          [run_id]).df()
+    return jumps, samples, grid
+
+
 def latest_predictions(wh: Warehouse, known: set[str], sweep_prefix: str) -> pd.DataFrame | None:
     """Rows of the newest prediction run whose sweep name starts with `sweep_prefix`."""
     if "predictions" not in known:
@@ -167,7 +177,7 @@ def plan_and_runs(wh: Warehouse, known: set[str], plan_id: str) -> pd.DataFrame 
 
 def pending_flagged_jumps(wh: Warehouse) -> list[tuple[str, object]]:
     """(jump_id, auto_flags) of the pending jumps that carry automatic flags."""
-    known = relations(wh)
+    known = wh.relations()
     if "jumps" not in known:
         return []
     rows = wh.con.execute(
@@ -178,7 +188,7 @@ def pending_flagged_jumps(wh: Warehouse) -> list[tuple[str, object]]:
 
 def demo_counts(wh: Warehouse) -> dict[str, int]:
     """Experiments, current raw files, jumps and their decisions: the demo's closing summary."""
-    known = relations(wh)
+    known = wh.relations()
     out = {"experiments": 0, "raw_files": 0, "jumps": 0, "accepted": 0, "rejected": 0}
     if "experiments" in known:
         out["experiments"] = int(wh.con.execute("SELECT count(DISTINCT experiment_id) FROM experiments").fetchone()[0])

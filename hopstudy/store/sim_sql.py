@@ -1,4 +1,6 @@
-"""SQL of the simulator stage: the `predictions` table (migration 0004_sim.sql)."""
+"""SQL of the simulator stage: the `predictions` table (migration 0004_sim.sql) and the example jumps
+the report draws (0009_example_jumps.sql). The stage passes in what the simulator computed; the store
+knows the tables, not the simulator."""
 
 from __future__ import annotations
 
@@ -16,11 +18,8 @@ _COLUMNS = ("run_id", "point_index", "sweep_name", "condition_id", "mode", "cont
             "dt_s", *_RESULT_COLUMNS, "status", "simulator_version")
 
 
-def _frame(df: pd.DataFrame, run_id: str, sweep_name: str, mode: str) -> pd.DataFrame:
-    from hopstudy.sim.model import SIMULATOR_VERSION
-    from hopstudy.sim.sweep import validate_grid
-
-    inputs = validate_grid(df, source=f"predictions of {sweep_name}")
+def _frame(df: pd.DataFrame, inputs: pd.DataFrame, run_id: str, sweep_name: str, mode: str,
+           simulator_version: str) -> pd.DataFrame:
     ad = inputs["ad_coefficient_kg_per_s"].to_numpy()
     ok = (df["status"] == "ok").to_numpy()
     frame = pd.DataFrame({
@@ -50,15 +49,19 @@ def _frame(df: pd.DataFrame, run_id: str, sweep_name: str, mode: str) -> pd.Data
             values = np.where(ok, values, np.nan)
         frame[column] = values
     frame["status"] = df["status"].astype(str).to_numpy()
-    frame["simulator_version"] = SIMULATOR_VERSION
+    frame["simulator_version"] = simulator_version
     return frame
 
 
-def save_predictions(wh, df: pd.DataFrame, run_id: str, sweep_name: str, mode: str) -> int:
-    """Store a run's results (run_sweep output, optionally with condition_id) under `run_id`; returns rows."""
+def save_predictions(wh, df: pd.DataFrame, inputs: pd.DataFrame, *, run_id: str, sweep_name: str, mode: str,
+                     simulator_version: str) -> int:
+    """Store a run's results (run_sweep output, optionally with condition_id) under `run_id`, with the
+    simulator inputs of each row as validated floats (`inputs`, defaults filled); returns rows."""
     if mode not in ("paper", "published"):
         raise HopstudyError(f"mode {mode!r}: choose 'paper' or 'published'")
-    frame = _frame(df, run_id, sweep_name, mode)
+    if len(inputs) != len(df):
+        raise HopstudyError(f"predictions of {sweep_name}: {len(inputs)} inputs for {len(df)} results")
+    frame = _frame(df, inputs, run_id, sweep_name, mode, simulator_version)
     columns = ", ".join(_COLUMNS)
     with wh.transaction() as con:
         exists = con.execute("SELECT count(*) FROM predictions WHERE run_id = ?", [run_id]).fetchall()[0][0]
@@ -122,3 +125,50 @@ def measured_ce_means(wh) -> dict[float, float]:
         " GROUP BY 1"
     ).fetchall()
     return {float(k): float(v) for k, v in rows}
+
+
+_SAMPLE_COLUMNS = ("t_s", "phase", "x_b_m", "x_f_m", "v_b_m_per_s", "v_f_m_per_s", "leg_force_n", "ground_force_n",
+                   "ground_power_w", "controller_mode", "k_n_per_m", "d_kg_per_s")
+_JUMP_COLUMNS = ("joules", "heat_j", "mechanical_j", "ground_j", "ground_spring_j", "ground_dissipation_j", "apex_m",
+                 "max_depth_m", "stance_s", "n_samples", "status")
+
+
+def save_example_jumps(wh, run_id: str, mode: str, simulator_version: str, every_s: float, jumps,
+                       ground: tuple[np.ndarray, np.ndarray, np.ndarray]) -> int:
+    """Store the example jumps of prediction run `run_id`: `jumps` holds (controller, point, trajectory
+    frame with the jump's results in attrs["jump"]); `ground` is (x_f, v_f, power[i, j]) of the ground's
+    power function. One transaction; returns the number of samples stored."""
+    jump_rows, samples = [], []
+    for controller, point, traj in jumps:
+        result = traj.attrs["jump"]
+        jump_rows.append({"run_id": run_id, "controller": controller, "mode": mode,
+                          "foot_radius_m": float(point.foot_radius_m),
+                          "extension_stiffness_n_per_m": float(point.extension_stiffness_n_per_m),
+                          "ad_coefficient_kg_per_s": float(point.ad_coefficient_kg_per_s), "every_s": float(every_s),
+                          **{c: result[c] for c in _JUMP_COLUMNS}, "simulator_version": simulator_version})
+        part = traj[list(_SAMPLE_COLUMNS)].copy()
+        part.insert(0, "sample_index", np.arange(len(part), dtype=np.int32))
+        part.insert(0, "controller", controller)
+        part.insert(0, "run_id", run_id)
+        samples.append(part)
+    x_f, v_f, power = ground
+    depth_index, velocity_index = np.meshgrid(np.arange(len(x_f)), np.arange(len(v_f)), indexing="ij")
+    grid = pd.DataFrame({"run_id": run_id, "foot_radius_m": float(jumps[0][1].foot_radius_m),
+                         "depth_index": depth_index.ravel().astype(np.int32),
+                         "velocity_index": velocity_index.ravel().astype(np.int32),
+                         "x_f_m": np.asarray(x_f)[depth_index.ravel()], "v_f_m_per_s": np.asarray(v_f)[velocity_index.ravel()],
+                         "power_w": np.asarray(power).ravel()})
+    jump_frame = pd.DataFrame(jump_rows)
+    sample_frame = pd.concat(samples, ignore_index=True)
+    jump_cols = ", ".join(jump_frame.columns)
+    sample_cols = ", ".join(sample_frame.columns)
+    grid_cols = ", ".join(grid.columns)
+    with wh.transaction() as con:
+        with wh.registered("_hopstudy_example_jumps", jump_frame):
+            con.execute(f"INSERT INTO example_jumps ({jump_cols}) SELECT {jump_cols} FROM _hopstudy_example_jumps")
+        with wh.registered("_hopstudy_example_samples", sample_frame):
+            con.execute(f"INSERT INTO example_jump_samples ({sample_cols}) "
+                        f"SELECT {sample_cols} FROM _hopstudy_example_samples")
+        with wh.registered("_hopstudy_ground_power", grid):
+            con.execute(f"INSERT INTO ground_power_grid ({grid_cols}) SELECT {grid_cols} FROM _hopstudy_ground_power")
+    return len(sample_frame)

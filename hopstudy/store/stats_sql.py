@@ -34,24 +34,11 @@ _FINGERPRINT_COLUMNS = {
 }
 
 
-def relation_columns(wh: Warehouse, name: str) -> list[str]:
-    """Column names of a table or view (empty when it does not exist)."""
-    rows = wh.con.execute(
-        "SELECT column_name FROM information_schema.columns WHERE table_name = ? ORDER BY ordinal_position",
-        [name],
-    ).fetchall()
-    return [r[0] for r in rows]
-
-
-def relation_exists(wh: Warehouse, name: str) -> bool:
-    return wh.has_relation(name)
-
-
 def input_hash(wh: Warehouse) -> str:
     """SHA-256 over the sorted input rows (ids, values, decisions) of every input that exists."""
     outer = hashlib.sha256()
     for name, wanted in _FINGERPRINT_COLUMNS.items():
-        present = set(relation_columns(wh, name))
+        present = set(wh.columns(name))
         cols = [c for c in wanted if c in present]
         if not cols:
             outer.update(f"{name}:absent\n".encode())
@@ -67,7 +54,7 @@ def input_hash(wh: Warehouse) -> str:
 
 def protocol_ids_in_use(wh: Warehouse) -> list[str]:
     """Protocols whose conditions have usable experiments, most experiments first, newest on ties."""
-    if not relation_exists(wh, "experiments"):
+    if not wh.has_relation("experiments"):
         return []
     rows = wh.con.execute(
         "SELECT c.protocol_id FROM experiments e JOIN conditions c USING (condition_id)"
@@ -93,7 +80,7 @@ def load_conditions(wh: Warehouse, protocol_id: str) -> pd.DataFrame:
 
 def load_experiments(wh: Warehouse, condition_ids: list[str]) -> pd.DataFrame:
     """Experiments of the given conditions, every status, with the columns the analysis uses."""
-    present = set(relation_columns(wh, "experiments"))
+    present = set(wh.columns("experiments"))
     optional = [c for c in ("day", "plan_id", "run") if c in present]
     cols = ["experiment_id", "condition_id", "date", "starts", "jumps", "joules_per_jump", "status", *optional]
     if not condition_ids or not present:
@@ -110,7 +97,7 @@ def load_experiments(wh: Warehouse, condition_ids: list[str]) -> pd.DataFrame:
 
 def load_jumps(wh: Warehouse, experiment_ids: list[str]) -> pd.DataFrame:
     """Every jump of the given experiments (any decision): jump_id, experiment_id, apex_m, decision."""
-    if not experiment_ids or not relation_exists(wh, "jumps"):
+    if not experiment_ids or not wh.has_relation("jumps"):
         return pd.DataFrame(columns=["jump_id", "experiment_id", "jump_index", "apex_m", "decision"])
     return wh.con.execute(
         "SELECT jump_id, experiment_id, jump_index, apex_m, decision FROM jumps"
@@ -121,7 +108,7 @@ def load_jumps(wh: Warehouse, experiment_ids: list[str]) -> pd.DataFrame:
 
 def load_predictions(wh: Warehouse, condition_ids: list[str]) -> pd.DataFrame:
     """The newest prediction run that covers any of the conditions (preferring mode 'paper'), ok rows."""
-    present = set(relation_columns(wh, "predictions"))
+    present = set(wh.columns("predictions"))
     if not present or not condition_ids:
         return pd.DataFrame()
     calibrated = "calibrated_joules" if "calibrated_joules" in present else "CAST(NULL AS DOUBLE)"
@@ -147,7 +134,7 @@ def write_analysis(wh: Warehouse, run: dict, tables: dict[str, pd.DataFrame]) ->
     if unknown:
         raise ValueError(f"not analysis result tables: {sorted(unknown)}")
     for name, frame in tables.items():
-        stored = set(relation_columns(wh, name))
+        stored = set(wh.columns(name))
         missing = [c for c in frame.columns if c not in stored]
         if missing:
             raise HopstudyError(f"{wh.path}: table {name} has no column(s) {missing}; this warehouse's analysis"
@@ -177,7 +164,7 @@ def write_analysis(wh: Warehouse, run: dict, tables: dict[str, pd.DataFrame]) ->
 
 def last_analysis_run(wh: Warehouse) -> dict | None:
     """The newest analysis run as a dict, or None when the warehouse has never been analysed."""
-    if not relation_exists(wh, "analysis_runs"):
+    if not wh.has_relation("analysis_runs"):
         return None
     cur = wh.con.execute("SELECT * FROM analysis_runs ORDER BY created_at DESC, analysis_run_id DESC LIMIT 1")
     row = cur.fetchone()
