@@ -78,8 +78,9 @@ def main() -> None:
     args = ap.parse_args()
 
     t0 = time.perf_counter()
-    from hopstudy.analysis import _stored_protocol, analysis_is_stale, analyze
+    from hopstudy.analysis import _stored_protocol, analyze
     from hopstudy.store import Warehouse
+    from hopstudy.store.stats_sql import analysis_is_stale
 
     t_import = time.perf_counter() - t0
     with tempfile.TemporaryDirectory(prefix="bench-analyze-") as tmpdir:

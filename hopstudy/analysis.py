@@ -171,12 +171,6 @@ def analyze(wh: Warehouse, protocol: Protocol | None = None) -> AnalysisReport:
         exploratory_tables=tuple(exploratory), elapsed_s=time.perf_counter() - started, tables=tables)
 
 
-def analysis_is_stale(wh: Warehouse) -> bool:
-    """True when the inputs changed since the last analysis run (or there has been none)."""
-    last = stats_sql.last_analysis_run(wh)
-    return last is None or last["input_hash"] != stats_sql.input_hash(wh)
-
-
 def _stored_protocol(wh: Warehouse) -> Protocol:
     ids = stats_sql.protocol_ids_in_use(wh)
     pid = ids[0] if ids else stats_sql.newest_protocol_id(wh)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from hopstudy.store.db import Warehouse
+from hopstudy.store.stats_sql import analysis_is_stale
 from hopstudy.store.status_sql import status_counts
 
 
@@ -64,7 +65,5 @@ def study_status(wh: Warehouse) -> StudyStatus:
     sections = status_counts(wh)
     stale = None
     if "experiments" in sections:
-        from hopstudy.analysis import analysis_is_stale
-
         stale = analysis_is_stale(wh)
     return StudyStatus(str(wh.path), sections, stale)

@@ -13,10 +13,10 @@ import pandas as pd
 import pytest
 from scipy import stats as sps
 
-from hopstudy.analysis import TABLES, analysis_is_stale, analyze
+from hopstudy.analysis import TABLES, analyze
 from hopstudy.store.db import Warehouse
 from hopstudy.store.plan_sql import save_protocol
-from hopstudy.store.stats_sql import read_result
+from hopstudy.store.stats_sql import analysis_is_stale, read_result
 from tests.conftest import run_cli
 
 SAVINGS = {(0, 1): 0.15, (0, 0): 0.14, (1, 1): 0.11, (1, 0): 0.10}  # (foot index small=0, stiff=1)

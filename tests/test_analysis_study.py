@@ -9,13 +9,13 @@ import pandas as pd
 import pytest
 from scipy import stats as sps
 
-from hopstudy.analysis import TABLES, analysis_is_stale, analyze
+from hopstudy.analysis import TABLES, analyze
 from hopstudy.ingest.stage import ingest_paths
 from hopstudy.jumps import segment_all
 from hopstudy.plan import make_plan, store_plan
 from hopstudy.review import decisions
 from hopstudy.store.db import Warehouse
-from hopstudy.store.stats_sql import read_result
+from hopstudy.store.stats_sql import analysis_is_stale, read_result
 from hopstudy.synth.study import write_study
 
 

@@ -13,7 +13,7 @@ import pytest
 from conftest import run_cli
 from test_ingest_stage import counts, row, small_plan, write_sheet
 
-from hopstudy.analysis import analysis_is_stale, analyze
+from hopstudy.analysis import analyze
 from hopstudy.errors import HopstudyError
 from hopstudy.ingest.stage import ingest_paths
 from hopstudy.jumps import segment_all
@@ -22,7 +22,7 @@ from hopstudy.review import decisions
 from hopstudy.runsheet import run_sheet_csv
 from hopstudy.store.db import Warehouse
 from hopstudy.store.plan_sql import plan_vs_actual
-from hopstudy.store.stats_sql import input_hash
+from hopstudy.store.stats_sql import analysis_is_stale, input_hash
 from hopstudy.store.status_sql import status_counts
 from hopstudy.synth.potlog import parametric_apex_com_m, write_pot_log
 from hopstudy.synth.study import write_study

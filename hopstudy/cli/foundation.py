@@ -11,7 +11,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.table import Table
 
 from hopstudy.cli.common import WarehouseOpt, app, err, out, protocol_app, stage, with_warehouse
 
@@ -36,6 +35,8 @@ def protocol_check(file: Annotated[Path, typer.Argument(help="Protocol TOML file
     out.print(f"{len(conds)} conditions; {p.experiment.jumps} jumps per experiment, {p.experiment.duration_min:g} min;"
               f" at least {p.schedule.min_experiments_per_condition} per condition;"
               f" energy at {p.battery.conversion_voltage_v:g} V")
+    from rich.table import Table
+
     table = Table("condition_id", "foot_radius_m", "ext. gain", "k (N/m)", "controller", "AD gain", "d_AD (kg/s)")
     for c in conds:
         table.add_row(c.condition_id, f"{c.foot_radius_m:g}", f"{c.extension_gain:g}",

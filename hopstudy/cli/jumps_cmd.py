@@ -8,7 +8,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.table import Table
 
 from hopstudy.cli.common import WarehouseOpt, app, out, stage, with_warehouse
 from hopstudy.errors import HopstudyError
@@ -61,6 +60,8 @@ def _print_queue(frame, fmt: str) -> None:
     if fmt == "json":
         typer.echo(json.dumps(json.loads(view.to_json(orient="records", date_format="iso")), indent=1))
         return
+    from rich.table import Table
+
     table = Table(*cols)
     for r in view.itertuples(index=False):
         table.add_row(str(r.position), r.jump_id, r.decision, r.auto_flags,

@@ -66,13 +66,9 @@ def _slug(text: str) -> str:
 
 def _analysis_state(wh) -> tuple[bool | None, str]:
     """(stale?, sentence); None when the analysis stage is not available or never ran."""
-    try:
-        from hopstudy.analysis import analysis_is_stale
-    except ImportError:
-        return None, "The analysis stage is not installed in this hopstudy; the statistics sections are empty."
     from hopstudy.store import stats_sql
 
-    stale = bool(analysis_is_stale(wh))
+    stale = bool(stats_sql.analysis_is_stale(wh))
 
     if stats_sql.last_analysis_run(wh) is None:
         return None, "The statistics have not been computed: run `hopstudy analyze`."

@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-
-import pandas as pd
+from typing import TYPE_CHECKING
 
 from hopstudy.errors import HopstudyError
 from hopstudy.store.db import Warehouse
+
+if TYPE_CHECKING:  # pandas loads with the analysis, not with `hopstudy status`
+    import pandas as pd
 
 RESULT_TABLES = (
     "table1_anova", "table2_pooled", "table3_pairwise", "table4_savings", "savings_by_ad",
@@ -80,6 +82,8 @@ def load_conditions(wh: Warehouse, protocol_id: str) -> pd.DataFrame:
 
 def load_experiments(wh: Warehouse, condition_ids: list[str]) -> pd.DataFrame:
     """Experiments of the given conditions, every status, with the columns the analysis uses."""
+    import pandas as pd
+
     present = set(wh.columns("experiments"))
     optional = [c for c in ("day", "plan_id", "run") if c in present]
     cols = ["experiment_id", "condition_id", "date", "starts", "jumps", "joules_per_jump", "status", *optional]
@@ -97,6 +101,8 @@ def load_experiments(wh: Warehouse, condition_ids: list[str]) -> pd.DataFrame:
 
 def load_jumps(wh: Warehouse, experiment_ids: list[str]) -> pd.DataFrame:
     """Every jump of the given experiments (any decision): jump_id, experiment_id, apex_m, decision."""
+    import pandas as pd
+
     if not experiment_ids or not wh.has_relation("jumps"):
         return pd.DataFrame(columns=["jump_id", "experiment_id", "jump_index", "apex_m", "decision"])
     return wh.con.execute(
@@ -108,6 +114,8 @@ def load_jumps(wh: Warehouse, experiment_ids: list[str]) -> pd.DataFrame:
 
 def load_predictions(wh: Warehouse, condition_ids: list[str]) -> pd.DataFrame:
     """The newest prediction run that covers any of the conditions (preferring mode 'paper'), ok rows."""
+    import pandas as pd
+
     present = set(wh.columns("predictions"))
     if not present or not condition_ids:
         return pd.DataFrame()
@@ -160,6 +168,12 @@ def write_analysis(wh: Warehouse, run: dict, tables: dict[str, pd.DataFrame]) ->
                 continue
             with wh.registered("analysis_rows", frame):
                 con.execute(f"INSERT INTO {name} BY NAME SELECT * FROM analysis_rows")
+
+
+def analysis_is_stale(wh: Warehouse) -> bool:
+    """True when the inputs changed since the last analysis run (or there has been none)."""
+    last = last_analysis_run(wh)
+    return last is None or last["input_hash"] != input_hash(wh)
 
 
 def last_analysis_run(wh: Warehouse) -> dict | None:
