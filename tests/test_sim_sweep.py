@@ -210,3 +210,33 @@ def test_figure2_summary_finds_saving_elbow_and_low_jumps():
     assert row["saving_pct"] == pytest.approx(25.0)
     assert row["elbow_ad_kg_per_s"] == 200  # 9 of the 10 J saved
     assert row["apex_drop_ad_kg_per_s"] == 400  # the cheap 400 kg/s jump is 15 cm lower: left out
+
+
+def test_predict_study_stores_the_example_jumps_the_report_draws(protocol, tmp_path):
+    """`predict` stores the CE and AD example jumps (smallest foot, softest spring, middle AD coefficient)
+    and the ground-power grid with its run, so the report reads them instead of simulating."""
+    from hopstudy.predict import TRAJECTORY_EVERY_S, example_points, predict_study
+    from hopstudy.sim.model import SimPoint, ground_power_grid, trajectory
+    from hopstudy.store import report_sql
+
+    ce_point, ad_point = example_points(protocol)
+    assert (ce_point, ad_point) == (SimPoint(0.038, 835.36, 0.0), SimPoint(0.038, 835.36, 517.67))
+    with Warehouse.open(tmp_path / "wh.duckdb") as wh:
+        run = predict_study(wh, protocol, progress=False)
+        assert run.calibration_offsets_j == {}
+        jumps, samples, grid = report_sql.example_jumps(wh, wh.relations(), run.run_id)
+    expected = trajectory(ad_point, every_s=TRAJECTORY_EVERY_S)
+    stored = samples[samples["controller"] == "AD"].drop(columns=["run_id", "controller", "sample_index"])
+    pd.testing.assert_frame_equal(stored.reset_index(drop=True), expected, check_dtype=False)
+    ad = jumps.set_index("controller").loc["AD"]
+    assert ad["joules"] == expected.attrs["jump"]["joules"] and ad["ad_coefficient_kg_per_s"] == 517.67
+    pred = run.predictions.set_index("condition_id")
+    same = pred[(pred["foot_radius_m"] == 0.038) & (pred["extension_stiffness_n_per_m"] == 835.36)
+                & (pred["ad_coefficient_kg_per_s"] == 517.67)]
+    assert same["joules"].iloc[0] == ad["joules"]  # the example jump is the prediction of that condition
+    assert len(grid) == 90 * 90 and set(grid["depth_index"]) == set(range(90))
+    depth = max(0.01, 1.1 * -samples.loc[samples["phase"] == "stance", "x_f_m"].min())
+    speed = max(0.2, 1.05 * -samples.loc[samples["phase"] == "stance", "v_f_m_per_s"].min())
+    x_f, v_f, power = ground_power_grid(0.038, depth, speed)
+    np.testing.assert_array_equal(grid["power_w"].to_numpy().reshape(90, 90), power)
+    np.testing.assert_array_equal(grid.drop_duplicates("depth_index")["x_f_m"], x_f)
