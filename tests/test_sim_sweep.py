@@ -240,3 +240,5 @@ def test_predict_study_stores_the_example_jumps_the_report_draws(protocol, tmp_p
     x_f, v_f, power = ground_power_grid(0.038, depth, speed)
     np.testing.assert_array_equal(grid["power_w"].to_numpy().reshape(90, 90), power)
     np.testing.assert_array_equal(grid.drop_duplicates("depth_index")["x_f_m"], x_f)
+    np.testing.assert_array_equal(grid.drop_duplicates("velocity_index").sort_values("velocity_index")["v_f_m_per_s"],
+                                  v_f)
