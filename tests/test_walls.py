@@ -184,3 +184,21 @@ def test_commands_start_without_the_heavy_libraries():
     assert "hopstudy.ingest.stringpot" in reader
     assert {m for m in reader if m.split(".")[0] in ("duckdb", "statsmodels", "matplotlib")
             or m.startswith(("scipy.stats", "hopstudy.store"))} == set()
+
+
+def test_cli_modules_are_named_for_their_commands():
+    """One module per command, `cli/<command>_cmd.py`, each registered in the lab's order."""
+    from hopstudy.cli import COMMANDS
+
+    found = {}
+    for path in sorted((PACKAGE / "cli").glob("*_cmd.py")):
+        names = []
+        for node in ast.parse(path.read_text(encoding="utf-8")).body:
+            for deco in getattr(node, "decorator_list", []):
+                if isinstance(deco, ast.Call) and isinstance(deco.func, ast.Attribute) and deco.func.attr == "command":
+                    group = deco.func.value.id if isinstance(deco.func.value, ast.Name) else ""
+                    given = deco.args[0].value if deco.args else node.name.replace("_", "-")
+                    names.append("protocol" if group == "protocol_app" else given)
+        found[path.stem.removesuffix("_cmd")] = names
+    assert {stem: [stem] for stem in found} == found
+    assert sorted(COMMANDS) == sorted(found)

@@ -1,13 +1,15 @@
-"""The hopstudy command line: thin commands over the stage functions."""
+"""The hopstudy command line: one thin module per command over the stage functions.
 
-from hopstudy.cli import (  # noqa: F401  (each module registers its commands)
-    foundation,
-    ingest_cmd,
-    jumps_cmd,
-    report_cmd,
-    sim_cmd,
-    stats_cmd,
-)
+The modules register their commands in the lab's order (the order `hopstudy --help` lists them).
+"""
+
+import importlib
+
 from hopstudy.cli.common import app, main
 
-__all__ = ["app", "main"]
+COMMANDS = ("plan", "ingest", "jumps", "review", "predict", "sweep", "analyze", "report", "sql", "status", "export",
+            "import", "demo", "protocol")
+for _command in COMMANDS:
+    importlib.import_module(f"hopstudy.cli.{_command}_cmd")
+
+__all__ = ["COMMANDS", "app", "main"]

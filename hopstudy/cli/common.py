@@ -1,4 +1,5 @@
-"""Shared pieces of the command line: the typer app, the warehouse option, error handling."""
+"""Shared pieces of the command line: the typer app, the warehouse option, opening the warehouse for a
+command, and the entry point that turns errors into one line."""
 
 from __future__ import annotations
 
@@ -49,19 +50,10 @@ def debug_enabled() -> bool:
     return os.environ.get("HOPSTUDY_DEBUG", "") not in ("", "0")
 
 
-def stage(fn: Callable[[], T]) -> T:
-    """Run a stage; a HopstudyError becomes one line on stderr and exit status 1."""
-    try:
-        return fn()
-    except HopstudyError as exc:
-        if debug_enabled():
-            raise
-        err.print(f"error: {exc}", markup=False)
-        raise typer.Exit(1) from None
-
-
 def main(argv: list[str] | None = None) -> None:
-    """Console entry point; `--debug` anywhere shows tracebacks."""
+    """Console entry point, and the one place errors become what the user sees: a HopstudyError raised
+    by any command is one line on stderr and exit status 1, anything else one line and status 2;
+    `--debug` anywhere on the command line shows the traceback instead."""
     args = list(sys.argv[1:] if argv is None else argv)
     if "--debug" in args:
         args.remove("--debug")

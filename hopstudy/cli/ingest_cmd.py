@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from hopstudy.cli.common import WarehouseOpt, app, out, stage, with_warehouse
+from hopstudy.cli.common import WarehouseOpt, app, out, with_warehouse
 
 
 @app.command()
@@ -40,12 +40,9 @@ def ingest(
     from hopstudy.ingest.stage import ingest_paths
     from hopstudy.protocol import load_protocol
 
-    def run():
-        proto = load_protocol(protocol) if protocol else None
-        return with_warehouse(warehouse, lambda wh: ingest_paths(wh, paths, kind=kind, experiment_id=experiment,
-                                                                  protocol=proto, raw_root=raw_root))
-
-    report = stage(run)
+    proto = load_protocol(protocol) if protocol else None
+    report = with_warehouse(warehouse, lambda wh: ingest_paths(wh, paths, kind=kind, experiment_id=experiment,
+                                                               protocol=proto, raw_root=raw_root))
     for f in report.files:
         damage = f", {f.lines_damaged} damaged line(s)" if f.lines_damaged else ""
         out.print(f"{f.outcome:11s} {f.kind:7s} v{f.version} {f.path} ({f.lines_total} lines{damage})", markup=False)

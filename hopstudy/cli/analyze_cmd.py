@@ -1,8 +1,8 @@
-"""Command of the analysis stage: `hopstudy analyze`."""
+"""`hopstudy analyze`: the paper's tables 1-5, the checks beside them and the models."""
 
 from __future__ import annotations
 
-from hopstudy.cli.common import WarehouseOpt, app, out, stage, with_warehouse
+from hopstudy.cli.common import WarehouseOpt, app, out, with_warehouse
 
 
 @app.command()
@@ -14,7 +14,7 @@ def analyze(warehouse: WarehouseOpt = None) -> None:
     """
     from hopstudy import analysis
 
-    report = stage(lambda: with_warehouse(warehouse, analysis.analyze))
+    report = with_warehouse(warehouse, analysis.analyze)
     out.print(f"analysis run {report.analysis_run_id} (protocol {report.protocol_id}, alpha {report.alpha:g},"
               f" {report.two_sample_procedure}) in {report.elapsed_s:.2f} s")
     out.print(f"inputs: {report.n_experiments_used} experiments used, {report.n_experiments_excluded} excluded,"

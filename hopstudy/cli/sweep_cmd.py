@@ -1,4 +1,4 @@
-"""Simulator commands: sweep and predict."""
+"""`hopstudy sweep GRID`: any grid of simulator points, to a CSV and the predictions table."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from hopstudy.cli.common import WarehouseOpt, app, out, stage, with_warehouse
+from hopstudy.cli.common import WarehouseOpt, app, out, with_warehouse
 
 
 @app.command()
@@ -34,39 +34,14 @@ def sweep(
     from hopstudy.predict import sweep_file, trajectory_file
 
     if trajectory is not None:
-        path = stage(lambda: trajectory_file(grid, trajectory, out_path, mode))
+        path = trajectory_file(grid, trajectory, out_path, mode)
         out.print(f"trajectory of row {trajectory}: {path}")
         return
 
-    def run():
-        if no_store:
-            return sweep_file(None, grid, out_path, mode, dask)
-        return with_warehouse(warehouse, lambda wh: sweep_file(wh, grid, out_path, mode, dask))
-
-    res = stage(run)
+    if no_store:
+        res = sweep_file(None, grid, out_path, mode, dask)
+    else:
+        res = with_warehouse(warehouse, lambda wh: sweep_file(wh, grid, out_path, mode, dask))
     out.print(f"sweep {res.run_id}: {res.n_points} points, {res.n_ok} ok ({mode} mode)"
               + (f"; results: {res.out_path}" if res.out_path else "")
               + ("; stored in predictions" if res.stored else ""))
-
-
-@app.command()
-def predict(
-    protocol: Annotated[Path, typer.Argument(help="Protocol TOML file.")],
-    mode: Annotated[str, typer.Option("--mode", help="paper (default) or published.")] = "paper",
-    figure2: Annotated[bool, typer.Option("--figure2", help="Also run the paper's Figure 2 sweep.")] = False,
-    dask: Annotated[str | None, typer.Option("--dask", help="Dask scheduler address.")] = None,
-    warehouse: WarehouseOpt = None,
-) -> None:
-    """Simulate the protocol's conditions (foot x stiffness x AD coefficient) and store the predictions.
-
-    Example: hopstudy predict protocols/roberts-koditschek-2021.toml --figure2
-    """
-    from hopstudy.predict import predict_study
-    from hopstudy.protocol import load_protocol
-
-    def run():
-        proto = load_protocol(protocol)
-        return with_warehouse(warehouse, lambda wh: predict_study(wh, proto, protocol, mode, figure2, dask))
-
-    res = stage(run)
-    out.print(res.summary)

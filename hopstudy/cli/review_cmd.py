@@ -1,0 +1,122 @@
+"""`hopstudy review`: decisions on jumps and flagged charges, in the terminal or on the local page."""
+
+from __future__ import annotations
+
+import getpass
+import json
+from typing import Annotated
+
+import typer
+
+from hopstudy.cli.common import WarehouseOpt, app, out, with_warehouse
+from hopstudy.errors import HopstudyError
+
+
+def _print_queue(frame, fmt: str) -> None:
+    cols = ["position", "jump_id", "decision", "auto_flags", "apex_m", "flight_s", "decided_by", "decided_at",
+            "reason"]
+    view = frame[cols]
+    if fmt == "csv":
+        typer.echo(view.to_csv(index=False), nl=False)
+        return
+    if fmt == "json":
+        typer.echo(json.dumps(json.loads(view.to_json(orient="records", date_format="iso")), indent=1))
+        return
+    from rich.table import Table
+
+    table = Table(*cols)
+    for r in view.itertuples(index=False):
+        table.add_row(str(r.position), r.jump_id, r.decision, r.auto_flags,
+                      "" if r.apex_m != r.apex_m else f"{r.apex_m:.4f}",
+                      "" if r.flight_s != r.flight_s else f"{r.flight_s:.3f}",
+                      r.decided_by if isinstance(r.decided_by, str) else "",
+                      "" if r.decided_at is None or r.decided_at != r.decided_at else str(r.decided_at)[:19],
+                      r.reason if isinstance(r.reason, str) else "")
+    out.print(table)
+    pending = int((view.decision == "pending").sum())
+    out.print(f"{len(view)} jumps, {pending} pending")
+
+
+def _print_charges(frame, fmt: str) -> None:
+    cols = ["charger_sha256", "path", "decision", "flag_reason", "counter_mah", "integrated_mah", "decided_by",
+            "decided_at", "decision_reason"]
+    view = frame[cols]
+    if fmt in ("csv", "json"):
+        typer.echo(view.to_csv(index=False) if fmt == "csv" else
+                   json.dumps(json.loads(view.to_json(orient="records", date_format="iso")), indent=1), nl=fmt == "json")
+        return
+    for r in view.itertuples(index=False):
+        integral = "-" if r.integrated_mah != r.integrated_mah or r.integrated_mah is None else f"{r.integrated_mah:.1f}"
+        out.print(f"{r.decision:8s} {r.charger_sha256[:12]} {r.path}: {r.flag_reason} (counter {r.counter_mah:g} mAh,"
+                  f" integrated {integral} mAh)", markup=False)
+    out.print(f"{len(view)} flagged charges, {int((view.decision == 'pending').sum())} pending", markup=False)
+
+
+@app.command()
+def review(
+    list_: Annotated[bool, typer.Option("--list", help="List the review queue (pending first).")] = False,
+    accept: Annotated[str | None, typer.Option("--accept", metavar="JUMP_ID", help="Accept this jump.")] = None,
+    reject: Annotated[str | None, typer.Option("--reject", metavar="JUMP_ID", help="Reject this jump.")] = None,
+    reason: Annotated[str | None, typer.Option("--reason", help="Why (required with --reject).")] = None,
+    accept_unflagged: Annotated[
+        bool, typer.Option("--accept-unflagged", help="Accept every pending jump without an automatic flag.")
+    ] = False,
+    accept_charge: Annotated[
+        str | None, typer.Option("--accept-charge", metavar="PATH_OR_SHA", help="Accept this flagged charge.")
+    ] = None,
+    reject_charge: Annotated[
+        str | None, typer.Option("--reject-charge", metavar="PATH_OR_SHA", help="Reject this flagged charge.")
+    ] = None,
+    list_charges: Annotated[
+        bool, typer.Option("--list-charges", help="List the flagged charges (pending first).")
+    ] = False,
+    by: Annotated[str | None, typer.Option("--by", help="Reviewer's name (default: the login name).")] = None,
+    fmt: Annotated[str, typer.Option("--format", help="With --list: table, csv or json.")] = "table",
+    port: Annotated[int, typer.Option("--port", help="Port of the review page on 127.0.0.1.")] = 8765,
+    no_browser: Annotated[bool, typer.Option("--no-browser", help="Do not open a browser.")] = False,
+    warehouse: WarehouseOpt = None,
+) -> None:
+    """Review detected jumps and flagged charges: in the terminal, or (with no action) jumps on a local page
+    at 127.0.0.1.
+
+    Examples: hopstudy review --list · hopstudy review --accept D03-E02/7 ·
+    hopstudy review --reject D03-E02/8 --reason "caught before the apex" · hopstudy review --accept-unflagged --by ana ·
+    hopstudy review --list-charges · hopstudy review --accept-charge raw/d03/charge.txt --reason "counter checked
+    on the charger's display" --by ana · hopstudy review --reject-charge 3f2a9c01 --reason "aborted" --by ana
+    """
+    from hopstudy.review import charges, decisions
+
+    actions = sum([list_, accept is not None, reject is not None, accept_unflagged, accept_charge is not None,
+                   reject_charge is not None, list_charges])
+    if actions > 1:
+        raise HopstudyError("choose one of --list, --accept, --reject, --accept-unflagged, --list-charges,"
+                            " --accept-charge, --reject-charge")
+    who = by or getpass.getuser()
+    if accept_charge is not None or reject_charge is not None:
+        decide = charges.accept_charge if accept_charge is not None else charges.reject_charge
+        target = accept_charge if accept_charge is not None else reject_charge
+        d = with_warehouse(warehouse, lambda wh: decide(wh, target, who, reason or ""))
+        out.print(f"{d.path}: charge {d.decision} by {d.decided_by} at {d.decided_at:%Y-%m-%d %H:%M:%S} UTC"
+                  f" ({d.reason}); flag was: {d.flag_reason}", markup=False)
+    elif list_charges:
+        frame = with_warehouse(warehouse, charges.flagged_charges, read_only=True)
+        _print_charges(frame, fmt)
+    elif list_:
+        frame = with_warehouse(warehouse, decisions.review_queue, read_only=True)
+        _print_queue(frame, fmt)
+    elif accept is not None:
+        d = with_warehouse(warehouse, lambda wh: decisions.accept(wh, accept, who, reason))
+        out.print(f"{d.jump_id}: accepted by {d.decided_by} at {d.decided_at:%Y-%m-%d %H:%M:%S} UTC")
+    elif reject is not None:
+        d = with_warehouse(warehouse, lambda wh: decisions.reject(wh, reject, who, reason or ""))
+        out.print(f"{d.jump_id}: rejected by {d.decided_by} at {d.decided_at:%Y-%m-%d %H:%M:%S} UTC ({d.reason})")
+    elif accept_unflagged:
+        r = with_warehouse(warehouse, lambda wh: decisions.accept_unflagged(wh, who))
+        out.print(f"{r.n_accepted} unflagged pending jumps accepted by {r.decided_by}"
+                  f" at {r.decided_at:%Y-%m-%d %H:%M:%S} UTC")
+    else:
+        from hopstudy.review import server
+        from hopstudy.store.db import default_warehouse_path
+
+        path = warehouse if warehouse is not None else default_warehouse_path()
+        server.serve(path, port, not no_browser, reviewer=who)
