@@ -63,7 +63,7 @@ def hopstudy(*args: str) -> list[str]:
 def make_warehouse(tmp: Path) -> Path:
     """A warehouse with a plan, a 300-experiment study's sheet, charger logs, passive draw and a few pot logs."""
     sys.path.insert(0, str(ROOT))
-    from hopstudy.ingest.stage import ingest_paths
+    from hopstudy.ingest_stage import ingest_paths
     from hopstudy.pipeline import open_warehouse
     from hopstudy.plan import make_plan, store_plan
     from hopstudy.protocol import load_protocol

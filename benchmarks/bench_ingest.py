@@ -29,8 +29,8 @@ def _worker(mode: str, db: str, paths: list[str]) -> None:
 
     wh = Warehouse.open(db)
     if mode == "hopstudy":
-        from hopstudy.ingest.stage import ingest_paths
         from hopstudy.ingest.stringpot import read_pot_log
+        from hopstudy.ingest_stage import ingest_paths
 
         warm = (b"# hopstudy-stringpot 1\n# rate_hz: 1000\n# counts_per_m: 6826.67\n# zero_counts: 0\n"
                 b"# com_offset_m: -0.05\nseq,t_ms,counts,mode\n0,0,2867,0\n1,1,2867,0\n")

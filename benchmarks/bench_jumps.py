@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hopstudy.ingest.stage import ingest_paths
 from hopstudy.ingest.stringpot import read_pot_log
+from hopstudy.ingest_stage import ingest_paths
 from hopstudy.jumps import segment_all, segment_jumps
 from hopstudy.store.db import Warehouse
 from hopstudy.synth.potlog import PotDamage, parametric_apex_com_m, write_pot_log

@@ -297,7 +297,7 @@ def run_demo(workdir: str | Path = ".", warehouse: str | Path | None = None, see
     --accept-unflagged` and `--reject`, `predict`, `sweep`, `analyze`, `report`), in that order, on a
     warehouse opened by the pipeline: the demo is the CLI's pipeline on synthetic files."""
     from hopstudy.analysis import analyze
-    from hopstudy.ingest.stage import ingest_paths
+    from hopstudy.ingest_stage import ingest_paths
     from hopstudy.jumps import segment_all
     from hopstudy.pipeline import open_warehouse
     from hopstudy.plan import plan_study

@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 
 from hopstudy.errors import HopstudyError
+from hopstudy.ingest.fields import CHARGED_MAH
 
 
 @dataclass(frozen=True)
@@ -59,8 +60,6 @@ def fit_passive(durations_min, charged_mah, *, at_duration_min: float, min_point
                 min_r_squared: float = 0.95, source: object = "<passive>", level: float = 0.95) -> PassiveFit:
     """Least-squares line through the calibration points; refuses a fit that would be a guess, or
     one that is not finite or predicts a passive draw outside the plausible charge range."""
-    from hopstudy.ingest.fields import CHARGED_MAH  # here: the ingest package imports this module
-
     x = np.asarray(durations_min, dtype=float)
     y = np.asarray(charged_mah, dtype=float)
     n = int(x.size)

@@ -10,7 +10,7 @@ import pytest
 from scipy import stats as sps
 
 from hopstudy.analysis import TABLES, analyze
-from hopstudy.ingest.stage import ingest_paths
+from hopstudy.ingest_stage import ingest_paths
 from hopstudy.jumps import segment_all
 from hopstudy.plan import make_plan, store_plan
 from hopstudy.review import decisions

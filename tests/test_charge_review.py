@@ -10,7 +10,7 @@ import pytest
 from conftest import fixture_path, run_cli
 
 from hopstudy.errors import HopstudyError
-from hopstudy.ingest.stage import ingest_paths
+from hopstudy.ingest_stage import ingest_paths
 from hopstudy.review import charges
 from hopstudy.store.db import Warehouse
 from hopstudy.synth.charger import write_icharger

@@ -22,7 +22,7 @@ from conftest import PROTOCOL_PATH, run_cli
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hopstudy.ingest.stage import ingest_paths
+from hopstudy.ingest_stage import ingest_paths
 from hopstudy.jumps import segment_all
 from hopstudy.protocol import load_protocol
 from hopstudy.review import decisions

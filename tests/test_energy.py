@@ -58,7 +58,7 @@ def test_prediction_band_is_the_interval_at_every_duration():
 def test_joules_per_jump_comes_from_the_experiments_view(tmp_path, protocol):
     """The one home of the energy formula: (charged - passive) mAh x 3.6 x V / jumps, in the warehouse's
     experiments view; a charge at or below the passive draw is excluded, with no energy."""
-    from hopstudy.ingest.stage import ingest_paths
+    from hopstudy.ingest_stage import ingest_paths
     from hopstudy.store.db import Warehouse
 
     passive = tmp_path / "passive.csv"

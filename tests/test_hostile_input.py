@@ -38,8 +38,8 @@ from hopstudy.ingest import fields
 from hopstudy.ingest.icharger import checksum, read_icharger
 from hopstudy.ingest.logview_csv import read_logview_csv
 from hopstudy.ingest.sheet import read_sheet, read_table
-from hopstudy.ingest.stage import ingest_paths
 from hopstudy.ingest.stringpot import parse_header, read_pot_log
+from hopstudy.ingest_stage import ingest_paths
 from hopstudy.plan import make_plan, store_plan
 from hopstudy.protocol import load_protocol
 from hopstudy.sim.sweep import read_grid

@@ -17,7 +17,7 @@ from hopstudy.errors import HopstudyError
 from hopstudy.ingest.detect import detect_kind
 from hopstudy.ingest.icharger import checksum, read_icharger
 from hopstudy.ingest.logview_csv import read_logview_csv
-from hopstudy.ingest.stage import parse_charger
+from hopstudy.ingest_stage import parse_charger
 from hopstudy.synth.charger import PhaseSpec, write_icharger, write_icharger_phases, write_logview_csv
 
 REAL = fixture_path("charger", "real")

@@ -9,7 +9,7 @@ import shutil
 import pytest
 from conftest import fixture_path
 
-from hopstudy.ingest.stage import ingest_paths
+from hopstudy.ingest_stage import ingest_paths
 from hopstudy.store import Warehouse
 from tests.test_ingest_charger import sources_table
 

@@ -15,7 +15,7 @@ from test_ingest_stage import counts, row, small_plan, write_sheet
 
 from hopstudy.analysis import analyze
 from hopstudy.errors import HopstudyError
-from hopstudy.ingest.stage import ingest_paths
+from hopstudy.ingest_stage import ingest_paths
 from hopstudy.jumps import segment_all
 from hopstudy.plan import make_plan, store_plan
 from hopstudy.review import decisions

@@ -17,7 +17,7 @@ import pytest
 from conftest import ROOT, fixture_path, run_cli
 
 from hopstudy.errors import HopstudyError, WarehouseBusy
-from hopstudy.ingest.stage import ingest_paths
+from hopstudy.ingest_stage import ingest_paths
 from hopstudy.plan import make_plan, store_plan
 from hopstudy.store.db import Warehouse
 from hopstudy.store.plan_sql import plan_vs_actual, save_plan, save_protocol
@@ -229,7 +229,7 @@ def _big_logs(tmp_path: Path, n: int) -> list[Path]:
 
 CHILD = textwrap.dedent("""
     import sys
-    from hopstudy.ingest.stage import ingest_paths
+    from hopstudy.ingest_stage import ingest_paths
     from hopstudy.store.db import Warehouse
     wh = Warehouse.open(sys.argv[1])
     print("ready", flush=True)

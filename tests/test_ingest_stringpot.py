@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from hopstudy.errors import HopstudyError
-from hopstudy.ingest.stage import ingest_paths
 from hopstudy.ingest.stringpot import read_pot_log
+from hopstudy.ingest_stage import ingest_paths
 from hopstudy.store.db import Warehouse
 from hopstudy.synth.potlog import PotDamage, parametric_apex_com_m, write_pot_log
 

@@ -83,7 +83,7 @@ def parse_pot_log(path: Path) -> LoadedLog:
 def load_into_warehouse(wh: Warehouse, path: Path) -> str:
     """Ingest one pot log with the real ingest stage; returns the outcome ('ingested', 'unchanged',
     'new_version')."""
-    from hopstudy.ingest.stage import ingest_paths
+    from hopstudy.ingest_stage import ingest_paths
 
     report = ingest_paths(wh, [Path(path)], kind="pot")
     return report.files[0].outcome

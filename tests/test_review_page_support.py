@@ -17,7 +17,7 @@ from pathlib import Path
 
 import duckdb
 
-from hopstudy.ingest.stage import ingest_paths
+from hopstudy.ingest_stage import ingest_paths
 from hopstudy.jumps import segment_all
 from hopstudy.review.server import ReviewServer, make_server
 from hopstudy.store.db import Warehouse

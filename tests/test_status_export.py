@@ -12,7 +12,7 @@ import duckdb
 import pytest
 
 from hopstudy.errors import HopstudyError
-from hopstudy.ingest.stage import ingest_paths
+from hopstudy.ingest_stage import ingest_paths
 from hopstudy.jumps import segment_all
 from hopstudy.plan import make_plan, store_plan
 from hopstudy.review import decisions

@@ -37,7 +37,7 @@ def ingest(
 
     Example: hopstudy ingest raw/2021-03/sheet.csv --raw-root raw   (its logs may lie anywhere under raw/)
     """
-    from hopstudy.ingest.stage import ingest_paths
+    from hopstudy.ingest_stage import ingest_paths
     from hopstudy.protocol import load_protocol
 
     proto = load_protocol(protocol) if protocol else None

@@ -23,6 +23,8 @@ import duckdb
 from hopstudy.errors import HopstudyError, WarehouseBusy, WarehouseWriteError, first_line
 
 DEFAULT_PATH = Path("warehouse") / "hopstudy.duckdb"
+# DuckDB's error type under the store's name, so a stage can catch a failed statement without importing DuckDB.
+DatabaseError = duckdb.Error
 _MIGRATION_NAME = re.compile(r"^(\d{4})_([a-z0-9_]+)\.sql$")
 
 

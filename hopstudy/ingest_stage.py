@@ -13,7 +13,6 @@ import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import duckdb
 import pandas as pd
 
 from hopstudy import userfiles
@@ -28,7 +27,7 @@ from hopstudy.ingest.sheet import read_sheet
 from hopstudy.ingest.stringpot import REASONS, parse_header, read_pot_log
 from hopstudy.protocol import Protocol
 from hopstudy.store import ingest_sql
-from hopstudy.store.db import Warehouse
+from hopstudy.store.db import DatabaseError, Warehouse
 from hopstudy.store.plan_sql import load_protocol_json, plan_protocol_id, plan_slots, plan_vs_actual
 
 _ORDER = {"passive": 0, "charger": 1, "pot": 2, "sheet": 3}
@@ -591,7 +590,7 @@ def _store(ctx: _Context, raw: _Raw, kind: str) -> FileResult:
         return _HANDLERS[kind](ctx, raw)
     except WarehouseWriteError as exc:
         raise HopstudyError(f"{raw.path}: not stored: {exc}") from exc
-    except duckdb.Error as exc:
+    except DatabaseError as exc:
         reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
         raise HopstudyError(f"{raw.path}: not stored: the warehouse {ctx.wh.path} failed: {reason}") from exc
     except OSError as exc:
