@@ -98,8 +98,11 @@ def reference_grid(tmp: Path) -> Path:
     return path
 
 
-def line(name: str, seconds: float, baseline: float, target: str, met: bool) -> str:
-    return (f"{name:34s} {seconds:8.3f} s   baseline {baseline:8.3f} s   ratio {seconds / baseline:7.2f}"
+def line(name: str, seconds: float, baseline: float, target: str, met: bool, ratio: float | None = None) -> str:
+    """One command's figure: its time, the baseline's, the ratio (the command's time over the baseline's
+    unless given) and whether the target is met."""
+    ratio = seconds / baseline if ratio is None else ratio
+    return (f"{name:34s} {seconds:8.3f} s   baseline {baseline:8.3f} s   ratio {ratio:7.2f}"
             f"   target {target:10s} {'met' if met else 'NOT met'}")
 
 
@@ -150,8 +153,8 @@ def main() -> None:
         t_sweep = best(hopstudy("sweep", str(grid), "--out", str(tmp / "r.csv"), "--warehouse", str(sweep_db)), tmp, n)
         if args.loop_repeat > 0:
             t_loop = best([sys.executable, "-c", LOOP, str(grid)], tmp, args.loop_repeat)
-            print(line("hopstudy sweep (20 jumps)", t_sweep, t_loop, ">= 100x", t_loop >= 100 * t_sweep)
-                  + f"   (baseline: Python loop, {t_loop / t_sweep:.0f}x slower)")
+            print(line("hopstudy sweep (20 jumps)", t_sweep, t_loop, ">= 100x", t_loop >= 100 * t_sweep,
+                       ratio=t_loop / t_sweep) + "   (baseline: the Python loop; ratio = how many times faster)")
         else:
             print(f"{'hopstudy sweep (20 jumps)':34s} {t_sweep:8.3f} s   (Python loop skipped)")
 
