@@ -1,7 +1,7 @@
 """String-potentiometer serial log reader (raw-formats section 5).
 
-The body is scanned by a compiled kernel (numba), never a Python loop per line: a 720,000-line
-log parses in tens of milliseconds. Every body line ends up either as a sample or as a damaged
+A clean body is read by numpy alone; any other goes through compiled kernels (numba, imported only
+then), never a Python loop per line: a 720,000-line log parses in tens of milliseconds. Every body line ends up either as a sample or as a damaged
 line with its line number and reason; time comes from the board's `t_ms`, never from line numbers.
 """
 
@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 
-import numba
 import numpy as np
 
 from hopstudy.errors import HopstudyError
@@ -193,197 +192,6 @@ def parse_header(data: bytes, path: object = "<pot log>", experiment_id: str | N
     )
 
 
-@numba.njit(cache=True, nogil=True)
-def _scan(buf, ncols, seq, t_ms, counts, mode, status, starts):
-    """Parse every body line; returns the number of lines. Arrays are sized for the line count."""
-    n = buf.size
-    pos = 0
-    li = 0
-    while pos < n:
-        starts[li] = pos
-        field = 0
-        val = 0
-        ndig = 0
-        nonascii = False
-        notnum = False
-        big = False
-        first = buf[pos]
-        v0 = 0
-        v1 = 0
-        v2 = 0
-        v3 = 0
-        while pos < n and buf[pos] != 10:
-            c = buf[pos]
-            if c >= 48 and c <= 57:
-                if ndig < 11:
-                    val = val * 10 + (c - 48)
-                ndig += 1
-            elif c == 44:
-                if ndig == 0:
-                    notnum = True
-                if ndig > 10:
-                    big = True
-                if field == 0:
-                    v0 = val
-                elif field == 1:
-                    v1 = val
-                elif field == 2:
-                    v2 = val
-                field += 1
-                val = 0
-                ndig = 0
-            elif c == 13 and (pos + 1 == n or buf[pos + 1] == 10):
-                pass
-            elif c >= 128:
-                nonascii = True
-            else:
-                notnum = True
-            pos += 1
-        terminated = pos < n
-        pos += 1
-        if ndig == 0:
-            notnum = True
-        if ndig > 10:
-            big = True
-        if field == 0:
-            v0 = val
-        elif field == 1:
-            v1 = val
-        elif field == 2:
-            v2 = val
-        elif field == 3:
-            v3 = val
-        code = 0
-        length = pos - 1 - starts[li]
-        if length == 0 or (length == 1 and first == 13):
-            code = 7
-        elif nonascii:
-            code = 1
-        elif first == 35:
-            code = 8
-        elif field + 1 != ncols:
-            code = 2
-        elif notnum:
-            code = 3
-        elif big or v0 > SEQ_MAX or v1 > T_MS_MAX or v2 > COUNTS_MAX or (ncols == 4 and v3 > MODE_MAX):
-            code = 4
-        if not terminated and code != 7:
-            code = 6
-        status[li] = code
-        seq[li] = v0
-        t_ms[li] = v1
-        counts[li] = v2
-        mode[li] = v3
-        li += 1
-    return li
-
-
-@numba.njit(cache=True, nogil=True)
-def _consistent(seq, t_ms, a, b, per_ms):
-    if t_ms[b] <= t_ms[a]:
-        return False
-    ds = (seq[b] - seq[a]) & 0xFFFF
-    if ds == 0:
-        return False
-    expected = (t_ms[b] - t_ms[a]) * per_ms
-    diff = (ds - np.int64(np.round(expected))) & 0xFFFF
-    if diff >= 32768:
-        diff -= 65536
-    return abs(diff) <= 2 + 0.02 * expected
-
-
-@numba.njit(cache=True, nogil=True)
-def _reboot(seq, t_ms, prev, i, j, per_ms, near_ms):
-    """Line i restarts the board: t_ms falls back (strictly) to near 0, seq restarts near 0 too, and
-    the next good line j continues from it. Constant or backwards time alone is not a reboot."""
-    if not (t_ms[i] < t_ms[prev] and t_ms[i] <= near_ms):
-        return False
-    if seq[i] > min(SEQ_MAX, near_ms * per_ms + 16):
-        return False
-    return j >= 0 and _consistent(seq, t_ms, i, j, per_ms)
-
-
-@numba.njit(cache=True, nogil=True)
-def _sequence(seq, t_ms, status, nlines, per_ms, near_ms, segment):
-    """Mark lines that break the seq/t_ms timeline as damaged and number the reboot segments."""
-    nxt = np.full(nlines + 2, -1, np.int64)
-    following = -1
-    for i in range(nlines - 1, -1, -1):
-        nxt[i] = following
-        if status[i] == 0:
-            following = i
-    prev = -1
-    seg = 0
-    i = 0
-    while i < nlines and status[i] != 0:
-        i += 1
-    while i < nlines:
-        j = nxt[i]
-        k = nxt[j] if j >= 0 else -1
-        if prev >= 0 and _consistent(seq, t_ms, prev, i, per_ms):
-            if (j >= 0 and not _consistent(seq, t_ms, i, j, per_ms) and k >= 0
-                    and _consistent(seq, t_ms, j, k, per_ms) and _consistent(seq, t_ms, prev, j, per_ms)):
-                status[i] = 5
-            else:
-                segment[i] = seg
-                prev = i
-        elif prev < 0:
-            ahead = j >= 0 and k >= 0 and _consistent(seq, t_ms, j, k, per_ms)
-            if ahead and not _consistent(seq, t_ms, i, j, per_ms):
-                status[i] = 5
-            else:
-                segment[i] = 0
-                prev = i
-        elif j >= 0 and _consistent(seq, t_ms, prev, j, per_ms):
-            status[i] = 5
-        elif t_ms[i] <= t_ms[prev]:
-            if _reboot(seq, t_ms, prev, i, j, per_ms, near_ms):
-                seg += 1
-                segment[i] = seg
-                prev = i
-            elif j >= 0 and t_ms[j] > t_ms[prev]:
-                status[i] = 5
-            else:
-                status[i] = 9
-        else:
-            segment[i] = seg
-            prev = i
-        i = j if j >= 0 else nlines
-    return seg
-
-
-@numba.njit(cache=True, nogil=True)
-def _compact(status, seq, t_ms, counts, mode, segment, nlines, o_seq, o_t, o_counts, o_mode, o_seg, o_line, o_idx):
-    n = 0
-    for i in range(nlines):
-        if status[i] == 0:
-            o_seq[n] = seq[i]
-            o_t[n] = t_ms[i]
-            o_counts[n] = counts[i]
-            o_mode[n] = mode[i]
-            o_seg[n] = segment[i]
-            o_idx[n] = i
-            n += 1
-    return n
-
-
-@numba.njit(cache=True, nogil=True)
-def _gaps(seq, seg, t_ms, offsets, good_idx, out_seg, out_before, out_after, out_missing, out_damaged):
-    ng = 0
-    for i in range(1, seq.size):
-        if seg[i] != seg[i - 1]:
-            continue
-        ds = (seq[i] - seq[i - 1]) & 0xFFFF
-        if ds > 1:
-            out_seg[ng] = seg[i]
-            out_before[ng] = t_ms[i - 1] / 1000.0 + offsets[seg[i]]
-            out_after[ng] = t_ms[i] / 1000.0 + offsets[seg[i]]
-            out_missing[ng] = ds - 1
-            out_damaged[ng] = good_idx[i] - good_idx[i - 1] - 1
-            ng += 1
-    return ng
-
-
 def _segment_offsets(t_ms: np.ndarray, segment: np.ndarray) -> np.ndarray:
     """Offset per segment: 0, then (previous segment's last `t_s` + 1 ms) after each reboot."""
     n_seg = int(segment[-1]) + 1 if segment.size else 1
@@ -396,9 +204,91 @@ def _segment_offsets(t_ms: np.ndarray, segment: np.ndarray) -> np.ndarray:
 
 
 def read_pot_log(data: bytes, path: object = "<pot log>", experiment_id: str | None = None) -> PotLog:
-    """Parse a whole pot log from its bytes."""
+    """Parse a whole pot log from its bytes.
+
+    A clean body (every line well formed, every sample consistent with the one before it: the common
+    case) is read by numpy alone; anything else goes line by line through the compiled kernels, which
+    give the same result on a clean body and also say what is wrong with each damaged line."""
     header = parse_header(data, path, experiment_id)
     buf = np.frombuffer(data, dtype=np.uint8)[header.body_offset:]
+    clean = _clean_body(buf, 4 if header.has_mode else 3, header.rate_hz / 1000.0)
+    if clean is None:
+        return _read_by_kernel(data, header, buf)
+    seq, t_ms, counts, mode = clean
+    n = seq.size
+    ds = (seq[1:] - seq[:-1]) & 0xFFFF
+    at = np.flatnonzero(ds > 1) + 1
+    return PotLog(
+        header=header,
+        lines_total=header.header_lines + n,
+        segment=np.zeros(n, np.int32),
+        seq=seq.astype(np.int32),
+        t_ms=t_ms,
+        counts=counts.astype(np.int32),
+        mode=mode.astype(np.int16) if header.has_mode else None,
+        line_no=(np.arange(n, dtype=np.int64) + header.header_lines + 1).astype(np.int32),
+        segment_offset_s=np.zeros(1),
+        damaged_line_no=np.empty(0, np.int64),
+        damaged_reason=np.empty(0, np.int8),
+        damaged_excerpt=[],
+        gap_segment=np.zeros(at.size, np.int32),
+        gap_t_before_s=t_ms[at - 1] / 1000.0 + 0.0,
+        gap_t_after_s=t_ms[at] / 1000.0 + 0.0,
+        gap_missing_packets=ds[at - 1] - 1,
+        gap_damaged_lines=np.zeros(at.size, np.int64),
+    )
+
+
+def _clean_body(buf: np.ndarray, ncols: int, per_ms: float) -> tuple[np.ndarray, ...] | None:
+    """(seq, t_ms, counts, mode) of a body whose every line is `ncols` plain integers in range, each
+    sample consistent with the one before it (the kernels' rules); None for any other body.
+
+    Only digits, commas and line ends, one line end per row and the last byte a line end; Arrow's CSV
+    reader (strict int64, no quoting, empty lines kept so they fail) does the parse; as many digit bytes
+    as the values have digits, so no field has leading zeros or more than ten digits."""
+    import pyarrow as pa
+    import pyarrow.csv as pa_csv
+
+    if buf.size == 0 or buf[-1] != 10:
+        return None
+    n_digits = np.count_nonzero((buf - np.uint8(48)) < 10)
+    n_commas = np.count_nonzero(buf == 44)
+    n_lines = np.count_nonzero(buf == 10)
+    if n_digits + n_commas + n_lines != buf.size or n_commas != n_lines * (ncols - 1):
+        return None
+    names = [f"f{i}" for i in range(ncols)]
+    try:
+        table = pa_csv.read_csv(
+            pa.py_buffer(buf), read_options=pa_csv.ReadOptions(column_names=names),
+            parse_options=pa_csv.ParseOptions(quote_char=False, double_quote=False, ignore_empty_lines=False),
+            convert_options=pa_csv.ConvertOptions(column_types={k: pa.int64() for k in names}, null_values=[]))
+    except (pa.ArrowInvalid, pa.ArrowTypeError):
+        return None
+    if table.num_rows != n_lines or any(c.null_count for c in table.columns):
+        return None
+    fields = [table.column(k).to_numpy() for k in names]
+    powers = 10 ** np.arange(1, 11, dtype=np.int64)
+    if any(f.min() < 0 for f in fields) or n_digits != sum(
+            f.size + int(np.searchsorted(powers, f, side="right").sum()) for f in fields):
+        return None
+    seq, t_ms, counts = fields[0], fields[1], fields[2]
+    mode = fields[3] if ncols == 4 else np.zeros(seq.size, np.int64)
+    if seq.max() > SEQ_MAX or t_ms.max() > T_MS_MAX or counts.max() > COUNTS_MAX or mode.max() > MODE_MAX:
+        return None
+    dt = t_ms[1:] - t_ms[:-1]
+    ds = (seq[1:] - seq[:-1]) & 0xFFFF
+    expected = dt * per_ms
+    off = (ds - np.round(expected).astype(np.int64)) & 0xFFFF
+    off = np.where(off >= 32768, off - 65536, off)
+    if not np.all((dt > 0) & (ds != 0) & (np.abs(off) <= 2 + 0.02 * expected)):
+        return None
+    return seq, t_ms, counts, mode
+
+
+def _read_by_kernel(data: bytes, header: PotHeader, buf: np.ndarray) -> PotLog:
+    """Any body, line by line through the compiled kernels (imported only when needed)."""
+    from hopstudy.ingest.potscan_kernel import check_sequence, compact_good, find_gaps, scan_lines
+
     nl = int(np.count_nonzero(buf == 10))
     cap = nl + (1 if buf.size and buf[-1] != 10 else 0)
     seq = np.empty(cap, np.int64)
@@ -408,21 +298,21 @@ def read_pot_log(data: bytes, path: object = "<pot log>", experiment_id: str | N
     status = np.empty(cap, np.int8)
     starts = np.empty(cap, np.int64)
     ncols = 4 if header.has_mode else 3
-    nlines = _scan(buf, ncols, seq, t_ms, counts, mode, status, starts) if cap else 0
+    nlines = scan_lines(buf, ncols, seq, t_ms, counts, mode, status, starts) if cap else 0
     segment = np.zeros(cap, np.int64)
     if nlines:
-        _sequence(seq, t_ms, status, nlines, header.rate_hz / 1000.0, REBOOT_NEAR_ZERO_S * 1000.0, segment)
+        check_sequence(seq, t_ms, status, nlines, header.rate_hz / 1000.0, REBOOT_NEAR_ZERO_S * 1000.0, segment)
     n_good = int(np.count_nonzero(status[:nlines] == 0))
     g_seq, g_counts, g_seg, g_line = (np.empty(n_good, np.int32) for _ in range(4))
     g_t, g_idx = np.empty(n_good, np.int64), np.empty(n_good, np.int64)
     g_mode = np.empty(n_good, np.int16)
-    _compact(status, seq, t_ms, counts, mode, segment, nlines, g_seq, g_t, g_counts, g_mode, g_seg, g_line, g_idx)
+    compact_good(status, seq, t_ms, counts, mode, segment, nlines, g_seq, g_t, g_counts, g_mode, g_seg, g_line, g_idx)
     first_body_line = header.header_lines + 1
     g_line[:] = g_idx + first_body_line
     offsets = _segment_offsets(g_t, g_seg)
     gap_cap = max(n_good, 1)
     out = [np.empty(gap_cap, t) for t in (np.int32, np.float64, np.float64, np.int64, np.int64)]
-    ng = _gaps(g_seq, g_seg, g_t, offsets, g_idx, *out) if n_good else 0
+    ng = find_gaps(g_seq, g_seg, g_t, offsets, g_idx, *out) if n_good else 0
     bad_idx = np.flatnonzero(status[:nlines] != 0)
     excerpts = []
     for i in bad_idx[:100000]:
