@@ -234,10 +234,7 @@ def _store_charger(ctx: _Context, raw: _Raw, log: ChargeLog) -> FileResult:
         ingest_sql.insert_damaged(ctx.wh, raw.sha256, [d[0] for d in log.damaged], [d[1] for d in log.damaged],
                                   [d[2] for d in log.damaged])
         summary = log.summary()
-        protocol = _protocol_or_none(ctx)
-        far = _far_from_storage(log, protocol) if protocol is not None and log.check is not None else None
-        if far:
-            summary["flag_reason"] = "; ".join(r for r in (summary["flag_reason"], far) if r)
+        summary["flag_reason"] = _charge_flag(ctx, log)
         ingest_sql.insert_charge(ctx.wh, raw.sha256, raw.path, summary)
         ingest_sql.insert_charge_phases(ctx.wh, raw.sha256, log.phases_frame())
         ingest_sql.insert_charger_records(ctx.wh, raw.sha256, log.records)
@@ -247,6 +244,15 @@ def _store_charger(ctx: _Context, raw: _Raw, log: ChargeLog) -> FileResult:
 
 def _charger(ctx: _Context, raw: _Raw) -> FileResult:
     return _unchanged(ctx, raw, "charger") or _store_charger(ctx, raw, parse_charger(raw))
+
+
+def _charge_flag(ctx: _Context, log: ChargeLog) -> str | None:
+    """Why this charge is flagged (the reader's cross-check, and the end voltage against the protocol's
+    storage voltage), or None."""
+    reason = log.summary()["flag_reason"]
+    protocol = _protocol_or_none(ctx)
+    far = _far_from_storage(log, protocol) if protocol is not None and log.check is not None else None
+    return "; ".join(r for r in (reason, far) if r) or None
 
 
 def _far_from_storage(log: ChargeLog, protocol: Protocol) -> str | None:
@@ -322,6 +328,27 @@ def _pot(ctx: _Context, raw: _Raw, experiment_id: str | None = None) -> FileResu
 
 # -- passive-draw calibration -----------------------------------------------------------------
 
+def _excluded(ctx: _Context, raw: _Raw, line_no: int, log_raw: _Raw, log: ChargeLog) -> str | None:
+    """Why a calibration point is left out of the fit: its charge is flagged and not accepted."""
+    flag = _charge_flag(ctx, log)
+    if flag is None:
+        return None
+    decision = ingest_sql.charge_decision(ctx.wh, log_raw.sha256, flag) or "pending"
+    reason = _exclusion(flag, decision)
+    if reason:
+        ctx.warnings.append(f"{raw.path}:{line_no}: {log_raw.path}: {reason}; the point is left out of the"
+                            " passive-draw fit" + ("" if decision == "rejected" else
+                                                   f" until accepted (hopstudy review --accept-charge {log_raw.path})"))
+    return reason
+
+
+def _exclusion(flag: str | None, decision: str | None) -> str | None:
+    """Why a calibration point whose charge has this flag and decision is out of the fit (None: it is in)."""
+    if flag is None or decision in (None, "unflagged", "accepted"):
+        return None
+    return f"charge rejected: {flag}" if decision == "rejected" else f"charge flagged, pending review: {flag}"
+
+
 def _passive(ctx: _Context, raw: _Raw) -> FileResult:
     done = _unchanged(ctx, raw, "passive")
     if done and not _links_changed(ctx, raw, "passive"):
@@ -331,6 +358,7 @@ def _passive(ctx: _Context, raw: _Raw) -> FileResult:
     logs: list[tuple[_Raw, ChargeLog]] = []
     points["charger_path"] = None
     points["charger_sha256"] = None
+    points["excluded_reason"] = None
     for i, row in points.iterrows():
         if _given(row["charger_log"]):
             log_raw = _read(_linked(ctx, raw, row, "charger_log"), "charger")
@@ -342,8 +370,10 @@ def _passive(ctx: _Context, raw: _Raw) -> FileResult:
             points.at[i, "charged_mah"] = charged
             points.at[i, "charger_path"] = log_raw.path
             points.at[i, "charger_sha256"] = log_raw.sha256
+            points.at[i, "excluded_reason"] = _excluded(ctx, raw, int(row["line_no"]), log_raw, log)
             logs.append((log_raw, log))
-    fit = fit_passive(points["duration_min"], points["charged_mah"],
+    used = points[points["excluded_reason"].isna()]
+    fit = fit_passive(used["duration_min"], used["charged_mah"],
                       at_duration_min=protocol.experiment.duration_min,
                       min_points=protocol.passive_draw.min_points,
                       min_r_squared=protocol.passive_draw.min_r_squared, source=raw.path)
@@ -595,6 +625,27 @@ def _store(ctx: _Context, raw: _Raw, kind: str) -> FileResult:
         raise HopstudyError(f"{raw.path}: not stored: the warehouse {ctx.wh.path} failed: {reason}") from exc
     except OSError as exc:
         raise HopstudyError(f"{raw.path}: not stored: {userfiles.os_reason(exc)}") from exc
+
+
+def refit_passive_naming(wh: Warehouse, charger_sha256: str) -> list[str]:
+    """Re-fit every current passive-draw calibration that names this charger log, from its stored points
+    (after a decision on the charge changed which points are in the fit); returns the files re-fitted."""
+    ctx = _Context(wh, None, None, None)
+    protocol = _protocol(ctx)
+    refitted = []
+    for sha256, path in ingest_sql.passive_files_naming(wh, charger_sha256):
+        points = ingest_sql.passive_points(wh, sha256)
+        points["excluded_reason"] = [_exclusion(f, d) for f, d in zip(points["charge_flag"], points["charge_decision"])]
+        used = points[points["excluded_reason"].isna()]
+        fit = fit_passive(used["duration_min"], used["charged_mah"],
+                          at_duration_min=protocol.experiment.duration_min,
+                          min_points=protocol.passive_draw.min_points,
+                          min_r_squared=protocol.passive_draw.min_r_squared, source=path)
+        with wh.transaction():
+            ingest_sql.retire_passive_rows(wh, sha256)
+            ingest_sql.insert_passive(wh, sha256, path, fit.as_dict() | {"protocol_id": protocol.protocol_id}, points)
+        refitted.append(path)
+    return refitted
 
 
 def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: str | None = None,

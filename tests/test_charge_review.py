@@ -174,3 +174,60 @@ def test_the_report_data_quality_section_lists_the_flagged_charges(study):
     assert [r[0] for r in table.rows] == [DUO406, ABORTED]
     assert table.rows[0][1:] == [FAR, "1,117.0", "1,113.2", "pending", ""]
     assert table.rows[1][4:] == ["rejected", "ana"]
+
+
+def _passive_fit(db):
+    with Warehouse.open(db, read_only=True) as wh:
+        fit = wh.con.execute("SELECT n, a_mah, b_mah_per_min FROM passive_fit_current").fetchone()
+        points = wh.con.execute("SELECT line_no, duration_min, charged_mah, excluded_reason FROM passive_calibrations"
+                                " WHERE status = 'current' ORDER BY line_no").fetchall()
+        fits = wh.con.execute("SELECT count(*) FROM passive_fits").fetchone()[0]
+    return fit, points, fits
+
+
+def _ols(points):
+    import numpy as np
+
+    used = [(d, m) for _, d, m, why in points if why is None]
+    b, a = np.polyfit([d for d, _ in used], [m for _, m in used], 1)
+    return len(used), a, b
+
+
+def test_a_passive_point_whose_charge_is_flagged_is_out_of_the_fit_until_accepted(tmp_path, protocol):
+    """A calibration point charged from a flagged log (ended far from the storage voltage) is left out of
+    the fit with a warning naming the line and the log; accepting the charge re-fits with it, rejecting
+    re-fits without it; every fit stays in the history."""
+    db = tmp_path / "w.duckdb"
+    with Warehouse.open(db) as wh:
+        small_plan(wh, protocol)
+    lines = ["date,duration_min,charger_log"]
+    for i, d in enumerate((20, 24, 30, 40, 50, 60, 36)):
+        write_icharger(tmp_path / f"p{i}.txt", round(20 + 5.52 * d) + (9 if i == 6 else 0), seed=i,
+                       target_v=16.7 if i == 6 else 15.4)
+        lines.append(f"2021-02-26,{d},p{i}.txt")
+    (tmp_path / "passive.csv").write_text("\n".join(lines) + "\n")
+    res = run_cli("ingest", "passive.csv", "--warehouse", str(db), cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    flagged = tmp_path.resolve() / "p6.txt"
+    said = res.stdout + res.stderr
+    assert f"{tmp_path.resolve() / 'passive.csv'}:8: {flagged}: charge flagged, pending review: charge ended at" in said
+    assert f"left out of the passive-draw fit until accepted (hopstudy review --accept-charge {flagged})" in said
+    fit, points, fits = _passive_fit(db)
+    assert [p[0] for p in points if p[3]] == [8] and points[-1][3].startswith("charge flagged, pending review:")
+    n, a, b = _ols(points)
+    assert (fit[0], fits) == (6, 1) and fit[1] == pytest.approx(a, rel=1e-9) and fit[2] == pytest.approx(b, rel=1e-9)
+
+    res = run_cli("review", "--accept-charge", str(flagged), "--by", "lab", "--reason", "pack checked: 16.7 V is the"
+                  " pilot's storage setting", "--warehouse", str(db), cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert f"{tmp_path.resolve() / 'passive.csv'}: passive-draw fit re-made with this decision" in res.stdout
+    fit, points, fits = _passive_fit(db)
+    assert not any(p[3] for p in points)
+    n, a, b = _ols(points)
+    assert (fit[0], n, fits) == (7, 7, 2) and fit[1] == pytest.approx(a, rel=1e-9)
+
+    res = run_cli("review", "--reject-charge", str(flagged), "--by", "lab", "--reason", "probe drift",
+                  "--warehouse", str(db), cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    fit, points, fits = _passive_fit(db)
+    assert points[-1][3].startswith("charge rejected:") and (fit[0], fits) == (6, 3)

@@ -98,6 +98,8 @@ def review(
         d = with_warehouse(warehouse, lambda wh: decide(wh, target, who, reason or ""))
         out.print(f"{d.path}: charge {d.decision} by {d.decided_by} at {d.decided_at:%Y-%m-%d %H:%M:%S} UTC"
                   f" ({d.reason}); flag was: {d.flag_reason}", markup=False)
+        for path in d.passive_refitted:
+            out.print(f"{path}: passive-draw fit re-made with this decision", markup=False)
     elif list_charges:
         frame = with_warehouse(warehouse, charges.flagged_charges, read_only=True)
         _print_charges(frame, fmt)

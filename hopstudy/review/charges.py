@@ -2,7 +2,8 @@
 
 A charge whose counter and integrated current disagree, that is zero or near zero, or that ended far
 from the storage voltage is flagged at ingest and excluded from the energy tables until a person
-accepts it. A decision is appended (never overwritten) with who, when and why, tied to the charger
+accepts it (a passive-draw calibration point with such a charge is out of the fit the same way, and a
+decision re-fits the calibrations that name the log). A decision is appended (never overwritten) with who, when and why, tied to the charger
 log's SHA-256 and to the flag it was made on: the same bytes keep their decision, changed bytes or a
 changed flag make the charge pending again while the old decision stays in the history.
 """
@@ -29,6 +30,7 @@ class ChargeDecision:
     decided_by: str
     decided_at: datetime
     flag_reason: str
+    passive_refitted: tuple[str, ...] = ()
 
 
 def _charge(wh: Warehouse, path_or_sha: str) -> pd.Series:
@@ -54,12 +56,16 @@ def _decide(wh: Warehouse, path_or_sha: str, decision: str, by: str, reason: str
     why = (reason or "").strip()
     if not why:
         raise HopstudyError(f"{path_or_sha}: a decision on a flagged charge needs a reason (--reason TEXT)")
+    from hopstudy.ingest_stage import refit_passive_naming
+
     row = _charge(wh, path_or_sha)
     at = datetime.now(UTC)
     with wh.transaction():
         charge_sql.insert_charge_decision(wh, charger_sha256=row["charger_sha256"], decision=decision, reason=why,
                                           decided_by=who, decided_at=at, flag_reason=row["flag_reason"])
-    return ChargeDecision(row["charger_sha256"], row["path"], decision, why, who, at, row["flag_reason"])
+        refitted = refit_passive_naming(wh, row["charger_sha256"])
+    return ChargeDecision(row["charger_sha256"], row["path"], decision, why, who, at, row["flag_reason"],
+                          tuple(refitted))
 
 
 def accept_charge(wh: Warehouse, path_or_sha: str, by: str, reason: str) -> ChargeDecision:

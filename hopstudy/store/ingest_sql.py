@@ -135,6 +135,31 @@ def retire_passive_rows(wh: Warehouse, passive_sha256: str) -> None:
                        [passive_sha256])
 
 
+def charge_decision(wh: Warehouse, charger_sha256: str, flag_reason: str) -> str | None:
+    """The decision in force on this charger log's charge with this flag ('accepted', 'rejected'), if any."""
+    row = wh.con.execute(
+        "SELECT decision FROM charge_decisions WHERE charger_sha256 = ? AND flag_reason = ?"
+        " ORDER BY decided_at DESC, decision_id DESC LIMIT 1", [charger_sha256, flag_reason]).fetchone()
+    return row[0] if row else None
+
+
+def passive_files_naming(wh: Warehouse, charger_sha256: str) -> list[tuple[str, str]]:
+    """(sha256, path) of the current passive-draw calibration files whose current points name this charger log."""
+    return wh.con.execute(
+        "SELECT DISTINCT r.sha256, r.path FROM passive_calibrations p JOIN raw_files r ON r.sha256 = p.source_sha256"
+        " AND r.kind = 'passive' AND r.status = 'current'"
+        " WHERE p.status = 'current' AND p.charger_sha256 = ? ORDER BY 2", [charger_sha256]).fetchall()
+
+
+def passive_points(wh: Warehouse, passive_sha256: str) -> pd.DataFrame:
+    """The current points of one calibration file, each with its charge's flag and the decision in force."""
+    return wh.query_df(
+        "SELECT p.line_no, p.date, p.duration_min, p.charged_mah, p.charger_path, p.charger_sha256, p.notes,"
+        " c.flag_reason AS charge_flag, c.decision AS charge_decision"
+        " FROM passive_calibrations p LEFT JOIN charge_review c ON c.charger_sha256 = p.charger_sha256"
+        " WHERE p.source_sha256 = ? AND p.status = 'current' ORDER BY p.line_no", [passive_sha256])
+
+
 def linked_logs(wh: Warehouse, kind: str, sha256: str) -> list[tuple[str, str]]:
     """(path, sha256) of every log the current rows of this sheet (charger and pot logs) or passive
     calibration (charger logs) name."""
@@ -341,11 +366,14 @@ def insert_passive(wh: Warehouse, sha256: str, path: str, fit: dict, points: pd.
         f" VALUES ({', '.join('?' * (len(cols) + 2))}) RETURNING fit_id",
         [sha256, path] + [fit[c] for c in cols],
     ).fetchone()[0])
-    frame = points[["line_no", "date", "duration_min", "charged_mah", "charger_path", "charger_sha256", "notes"]]
+    frame = points[["line_no", "date", "duration_min", "charged_mah", "charger_path", "charger_sha256", "notes",
+                    "excluded_reason"]]
     with wh.registered("_points", frame) as con:
         con.execute(
-            "INSERT INTO passive_calibrations SELECT ?, line_no, CAST(date AS DATE), duration_min, charged_mah,"
-            " charger_path, charger_sha256, notes, 'current' FROM _points",
+            "INSERT INTO passive_calibrations (source_sha256, line_no, date, duration_min, charged_mah,"
+            " charger_path, charger_sha256, notes, status, excluded_reason)"
+            " SELECT ?, line_no, CAST(date AS DATE), duration_min, charged_mah,"
+            " charger_path, charger_sha256, notes, 'current', excluded_reason FROM _points",
             [sha256],
         )
     return fit_id
