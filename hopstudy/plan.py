@@ -10,11 +10,17 @@ How the rules are met:
   (a day may cross from one gain to the next, and then runs both, stiff first);
 - a CE run on every day, and at every extension gain whose AD runs that day holds;
 - within a day (and gain), randomised order, or block order (each block holds each condition once,
-  shuffled); `auto` picks block order for days with at least `auto_block_min_per_day` experiments.
+  shuffled); `auto` picks block order for days with at least `auto_block_min_per_day` experiments;
+- extra CE controls are spread over the gain's days in proportion to their slots, and on such a gain
+  the day's CE runs are placed at seeded random gaps among its AD runs (`ORDER_RULE` says it for the
+  run sheet); a plan without extra controls draws nothing for this and is as it always was;
+- with a start date, day 1 is on that date and each later day on the next weekday (or the next day,
+  weekends included).
 """
 
 from __future__ import annotations
 
+import datetime as dt
 import hashlib
 import json
 from dataclasses import dataclass, field
@@ -47,6 +53,7 @@ class Plan:
     seed: int
     min_per_condition: int
     slots: pd.DataFrame = field(repr=False, compare=False)
+    dates: dict[int, str] = field(default_factory=dict, compare=False)  # day -> ISO date; empty: undated
 
     @property
     def plan_sha256(self) -> str:
@@ -54,6 +61,32 @@ class Plan:
 
     def counts(self) -> pd.Series:
         return self.slots.groupby("condition_id", sort=False).size()
+
+
+ORDER_RULE = (
+    "Large-foot days come before small-foot days and, within a foot, the stiffer extension gain first."
+    " Within a day the experiments run in the printed slot order: randomised, or in blocks that hold"
+    " each condition once, shuffled. Where the plan has more CE slots than the minimum (extra CE"
+    " controls), they are shared out over that gain's days by their number of slots, and on such a"
+    " gain the day's CE runs are put at random gaps (drawn with the plan's seed) among its AD runs, one"
+    " in each equal stretch of the day: never two side by side while there are AD runs to separate"
+    " them, never after the day's last AD run, never bunched at the end."
+)
+
+
+def lab_dates(start: dt.date, days: int, weekends: bool = False) -> list[dt.date]:
+    """The dates of `days` experiment days from `start` on: consecutive days, or weekdays only."""
+    out, day = [], start
+    while len(out) < days:
+        if weekends or day.weekday() < 5:
+            out.append(day)
+        day += dt.timedelta(days=1)
+    return out
+
+
+def _date_key(start: dt.date | None, weekends: bool) -> list:
+    """What dates add to a plan's identity: nothing for an undated plan (its id stays as before)."""
+    return [] if start is None else [start.isoformat(), bool(weekends)]
 
 
 @dataclass
@@ -158,18 +191,24 @@ def _plan_foot(
     return phases
 
 
-def _phase_experiments(ph: _Phase, rng: np.random.Generator) -> list[Condition]:
-    """Replicate sets (each condition still needed once, shuffled), then the extra CE controls."""
+def _phase_experiments(ph: _Phase, rng: np.random.Generator) -> list[tuple[Condition, bool]]:
+    """Replicate sets (each condition still needed once, shuffled), with the extra CE controls spread
+    evenly through them; each item says whether it is an extra control."""
     members = [c for c in ph.conditions if c.controller == "AD"] + ([ph.ce] if ph.ce else [])
-    seq: list[Condition] = []
+    required: list[Condition] = []
     for r in range(max((ph.needs[c.condition_id] for c in members), default=0)):
         rep = [c for c in members if ph.needs[c.condition_id] > r]
-        seq.extend(rep[i] for i in rng.permutation(len(rep)))
-    seq.extend([ph.ce] * (ph.ce_count - ph.ce_need))
-    return seq
+        required.extend(rep[i] for i in rng.permutation(len(rep)))
+    n_extra = ph.ce_count - ph.ce_need
+    size = len(required) + n_extra
+    # extra i sits in the middle of the i-th of n_extra equal stretches of the gain's slots, so each
+    # day gets its share of the controls instead of the gain's last day getting them all
+    extra_at = {(2 * i + 1) * size // (2 * n_extra) for i in range(n_extra)}
+    rest = iter(required)
+    return [(ph.ce, True) if i in extra_at else (next(rest), False) for i in range(size)]
 
 
-def _ensure_ce_per_day(seq: list[Condition], ph: _Phase, per_day: int) -> None:
+def _ensure_ce_per_day(seq: list[tuple[Condition, bool]], ph: _Phase, per_day: int) -> None:
     """Swap experiments so each day the phase touches holds at least one of its CE runs."""
     if ph.ce is None:
         return
@@ -177,10 +216,10 @@ def _ensure_ce_per_day(seq: list[Condition], ph: _Phase, per_day: int) -> None:
     for i in range(len(seq)):
         by_day.setdefault((ph.start + i) // per_day, []).append(i)
     for day, idx in by_day.items():
-        if any(seq[i].controller == "CE" for i in idx):
+        if any(seq[i][0].controller == "CE" for i in idx):
             continue
         for other, oidx in by_day.items():
-            ce_at = [i for i in oidx if seq[i].controller == "CE"]
+            ce_at = [i for i in oidx if seq[i][0].controller == "CE"]
             if other != day and len(ce_at) > 1:
                 j, k = ce_at[-1], idx[-1]
                 seq[j], seq[k] = seq[k], seq[j]
@@ -203,11 +242,41 @@ def _order_group(group: list[Condition], mode: str, rng: np.random.Generator) ->
     return out
 
 
+def _spread_controls(ordered: list[tuple[Condition, int | None]], controls: list[Condition],
+                     rng: np.random.Generator) -> list[tuple[Condition, int | None]]:
+    """Place a day's CE controls among its ordered AD runs at seeded random places.
+
+    With k controls and m AD runs (k <= m), control i goes into a random gap of the i-th of k equal
+    stretches of the gaps before each AD run: one control per gap, so never two side by side, none
+    after the day's last AD run, and the early part of the day gets its share. With more controls
+    than AD runs every gap gets as even a share as it can (random gaps take the remainder).
+    """
+    m, k = len(ordered), len(controls)
+    if m == 0 or k == 0:
+        return [(c, None) for c in controls] + ordered
+    per_gap = [0] * m
+    if k <= m:
+        for i in range(k):
+            lo, hi = i * m // k, (i + 1) * m // k
+            per_gap[lo + int(rng.integers(hi - lo))] += 1
+    else:
+        q, r = divmod(k, m)
+        per_gap = [q] * m
+        for g in rng.choice(m, r, replace=False):
+            per_gap[int(g)] += 1
+    out: list[tuple[Condition, int | None]] = []
+    for g, item in enumerate(ordered):
+        out.extend((controls[0], None) for _ in range(per_gap[g]))
+        out.append(item)
+    return out
+
+
 def make_plan(
     protocol: Protocol, days: int, per_day: int, order: Order = "auto", seed: int = 0,
-    per_condition: int | None = None,
+    per_condition: int | None = None, start: dt.date | None = None, weekends: bool = False,
 ) -> Plan:
-    """Build a schedule obeying every rule of the protocol, or raise PlanInfeasible."""
+    """Build a schedule obeying every rule of the protocol, or raise PlanInfeasible; with `start`,
+    day 1 is on that date and later days on the following weekdays (every day with `weekends`)."""
     _check_args(days, per_day, order, seed)
     conditions = protocol.conditions()
     min_per = max(protocol.schedule.min_experiments_per_condition, per_condition or 0)
@@ -219,19 +288,23 @@ def make_plan(
             f" {per_day} per day = {days * per_day} slots",
         )
     needs = {c.condition_id: min_per for c in conditions}
-    key = json.dumps([protocol.sha256, days, per_day, order, seed, min_per])
+    key = json.dumps([protocol.sha256, days, per_day, order, seed, min_per, *_date_key(start, weekends)])
     slots = _schedule(protocol, needs, days, per_day, order, seed, first_day=1, width=max(2, len(str(days))))
-    return _finish(protocol, slots, key, days, per_day, order, seed, min_per)
+    dates = {} if start is None else {i + 1: d.isoformat() for i, d in enumerate(lab_dates(start, days, weekends))}
+    return _finish(protocol, slots, key, days, per_day, order, seed, min_per, dates)
 
 
 def replan(
     protocol: Protocol, base: Plan | pd.DataFrame, done: dict[str, int], from_day: int, days: int, per_day: int,
-    order: Order = "auto", seed: int = 0, per_condition: int | None = None,
+    order: Order = "auto", seed: int = 0, per_condition: int | None = None, start: dt.date | None = None,
+    weekends: bool = False, base_dates: dict[int, str] | None = None,
 ) -> Plan:
     """Plan `days` more days from `from_day` on, keeping every slot of the base plan before that day.
 
     `done` counts, per condition_id, the experiments that actually ran (a skipped slot does not
     count; a repeated or unplanned run does). The new days cover what is still short of the minimum.
+    Kept days keep their dates; new days start on `start`, or (a dated base plan without `start`) on
+    the lab day after the base plan's last date at or before `from_day`, or stay undated.
     """
     _check_args(days, per_day, order, seed)
     base_slots = base.slots if isinstance(base, Plan) else base
@@ -247,10 +320,19 @@ def replan(
         )
     width = max(2, len(str(from_day + days - 1)), *(len(e.split("-")[0]) - 1 for e in kept["experiment_id"]))
     base_id = str(base_slots["plan_id"].iloc[0]) if len(base_slots) else ""
-    key = json.dumps([protocol.sha256, base_id, from_day, sorted(done.items()), days, per_day, order, seed, min_per])
+    old_dates = dict(base.dates if isinstance(base, Plan) else base_dates or {})
+    kept_dates = {d: v for d, v in old_dates.items() if d < from_day}
+    if start is None and kept_dates:
+        last = dt.date.fromisoformat(kept_dates[max(kept_dates)])
+        start = lab_dates(last + dt.timedelta(days=1), 1, weekends)[0]
+    key = json.dumps([protocol.sha256, base_id, from_day, sorted(done.items()), days, per_day, order, seed, min_per,
+                      *_date_key(start, weekends)])
     new = _schedule(protocol, needs, days, per_day, order, seed, first_day=from_day, width=width)
     slots = pd.concat([kept.drop(columns=["plan_id"]), new], ignore_index=True) if len(kept) else new
-    return _finish(protocol, slots, key, from_day - 1 + days, per_day, order, seed, min_per)
+    dates = dict(kept_dates)
+    if start is not None:
+        dates.update({from_day + i: d.isoformat() for i, d in enumerate(lab_dates(start, days, weekends))})
+    return _finish(protocol, slots, key, from_day - 1 + days, per_day, order, seed, min_per, dates)
 
 
 def _check_args(days: int, per_day: int, order: str, seed: int = 0) -> None:
@@ -294,23 +376,28 @@ def _schedule(
     width = max(width, len(str(per_day)))
     day_offset = first_day - 1
     for phases, n_days in zip(foot_phases, split):
-        day_groups: dict[int, list[list[Condition]]] = {d: [] for d in range(n_days)}
+        day_groups: dict[int, list[tuple[list[Condition], bool]]] = {d: [] for d in range(n_days)}
         for ph in phases:
             seq = _phase_experiments(ph, rng)
             _ensure_ce_per_day(seq, ph, per_day)
             chunk: dict[int, list[Condition]] = {}
-            for i, c in enumerate(seq):
+            for i, (c, _) in enumerate(seq):
                 chunk.setdefault((ph.start + i) // per_day, []).append(c)
             for d, members in chunk.items():
-                day_groups[d].append(members)
+                day_groups[d].append((members, ph.ce_count > ph.ce_need))
         for d in range(n_days):
             day = day_offset + d + 1
             mode = order
             if order == "auto":
                 mode = "block" if per_day >= protocol.schedule.auto_block_min_per_day else "random"
             slot = 0
-            for group in day_groups[d]:
-                for cond, block in _order_group(group, mode, rng):
+            for group, spread in day_groups[d]:
+                if spread:  # a gain with extra controls: its AD runs in the day's order, CE spread among them
+                    ad = [c for c in group if c.controller == "AD"]
+                    ordered = _spread_controls(_order_group(ad, mode, rng), [c for c in group if c not in ad], rng)
+                else:
+                    ordered = _order_group(group, mode, rng)
+                for cond, block in ordered:
                     slot += 1
                     rows.append({
                         "experiment_id": f"D{day:0{width}d}-E{slot:0{width}d}",
@@ -331,13 +418,13 @@ _SLOT_COLUMNS = ["plan_id", "experiment_id", "day", "slot", "condition_id", "cod
 
 
 def _finish(protocol: Protocol, slots: pd.DataFrame, key: str, days: int, per_day: int, order: str, seed: int,
-            min_per: int) -> Plan:
+            min_per: int, dates: dict[int, str] | None = None) -> Plan:
     plan_id = "P" + hashlib.sha256(key.encode()).hexdigest()[:10]
     slots = slots.copy()
     slots["plan_id"] = plan_id
     slots["block"] = slots["block"].astype("Int64")
     slots = slots[_SLOT_COLUMNS].sort_values(["day", "slot"], ignore_index=True)
-    return Plan(plan_id, protocol.protocol_id, days, per_day, order, seed, min_per, slots)
+    return Plan(plan_id, protocol.protocol_id, days, per_day, order, seed, min_per, slots, dict(dates or {}))
 
 
 def check_plan(protocol: Protocol, plan: Plan) -> list[str]:
@@ -374,7 +461,7 @@ def store_plan(wh, protocol: Protocol, plan: Plan, source_path: str | None = Non
     row = {"plan_id": plan.plan_id, "protocol_id": plan.protocol_id, "days": plan.days, "per_day": plan.per_day,
            "order_choice": plan.order, "seed": plan.seed, "min_per_condition": plan.min_per_condition,
            "plan_sha256": plan.plan_sha256}
-    return plan_sql.save_plan(wh, row, plan.slots)
+    return plan_sql.save_plan(wh, row, plan.slots, plan.dates)
 
 
 @dataclass(frozen=True)
@@ -384,12 +471,13 @@ class PlanResult:
     html_path: object
     csv_path: object
     warehouse_path: object
+    passive_csv_path: object = None
 
 
 def plan_study(
     wh, protocol: Protocol, days: int, per_day: int, order: str = "auto", seed: int = 0,
     per_condition: int | None = None, out_dir="reports/run-sheets", replan_from: str | None = None,
-    from_day: int | None = None, source_path=None,
+    from_day: int | None = None, source_path=None, start: dt.date | None = None, weekends: bool = False,
 ) -> PlanResult:
     """The `plan` stage: make (or re-make) the plan, store it with its protocol in the open warehouse
     `wh`, write the run sheet into `out_dir`.
@@ -403,7 +491,7 @@ def plan_study(
 
     source = None if source_path is None else str(source_path)
     if replan_from is None:
-        plan = make_plan(protocol, days, per_day, order, seed, per_condition)
+        plan = make_plan(protocol, days, per_day, order, seed, per_condition, start, weekends)
     else:
         if from_day is None or from_day < 2:
             raise HopstudyError("plan: --replan needs --from-day D (D >= 2), the first day to plan anew")
@@ -417,7 +505,8 @@ def plan_study(
                 f" {replan_from} was made under {base_protocol}; re-plan with that protocol file (or plan anew)"
             )
         done = plan_sql.ran_counts(wh, replan_from, from_day)
-        plan = replan(protocol, base, done, from_day, days, per_day, order, seed, per_condition)
+        plan = replan(protocol, base, done, from_day, days, per_day, order, seed, per_condition, start, weekends,
+                      plan_sql.plan_dates(wh, replan_from))
     stored = store_plan(wh, protocol, plan, source)
-    html_path, csv_path = write_run_sheet(plan, protocol, out_dir)
-    return PlanResult(plan, stored, html_path, csv_path, wh.path)
+    html_path, csv_path, passive_path = write_run_sheet(plan, protocol, out_dir)
+    return PlanResult(plan, stored, html_path, csv_path, wh.path, passive_path)

@@ -41,8 +41,8 @@ def load_protocol_json(wh: Warehouse, protocol_id: str | None = None) -> dict | 
     return json.loads(row[0]) if row else None
 
 
-def save_plan(wh: Warehouse, plan_row: dict, slots: pd.DataFrame) -> bool:
-    """Store a plan and its slots; False when the identical plan is already stored."""
+def save_plan(wh: Warehouse, plan_row: dict, slots: pd.DataFrame, dates: dict[int, str] | None = None) -> bool:
+    """Store a plan, its slots and its days' dates; False when the identical plan is already stored."""
     with wh.transaction() as con:
         if con.execute("SELECT 1 FROM plans WHERE plan_id = ?", [plan_row["plan_id"]]).fetchone():
             return False
@@ -55,7 +55,17 @@ def save_plan(wh: Warehouse, plan_row: dict, slots: pd.DataFrame) -> bool:
         frame = slots[["plan_id", "experiment_id", "day", "slot", "condition_id", "seed", "day_order", "block"]]
         with wh.registered("new_slots", frame):
             con.execute("INSERT INTO plan_slots SELECT * FROM new_slots")
+        if dates:
+            con.executemany("INSERT INTO plan_days (plan_id, day, date) VALUES (?, ?, ?)",
+                            [(plan_row["plan_id"], int(d), v) for d, v in sorted(dates.items())])
     return True
+
+
+def plan_dates(wh: Warehouse, plan_id: str) -> dict[int, str]:
+    """Day -> ISO date of a stored plan; empty for a plan made without dates."""
+    rows = wh.con.execute("SELECT day, strftime(date, '%Y-%m-%d') FROM plan_days WHERE plan_id = ? ORDER BY day",
+                          [plan_id]).fetchall()
+    return {int(d): v for d, v in rows}
 
 
 def plan_slots(wh: Warehouse, plan_id: str | None = None) -> pd.DataFrame:
