@@ -12,8 +12,8 @@ How the rules are met:
 - within a day (and gain), randomised order, or block order (each block holds each condition once,
   shuffled); `auto` picks block order for days with at least `auto_block_min_per_day` experiments;
 - extra CE controls are spread over the gain's days in proportion to their slots, and on such a gain
-  the day's CE runs are placed at seeded random gaps among its AD runs (`ORDER_RULE` says it for the
-  run sheet); a plan without extra controls draws nothing for this and is as it always was;
+  the day's CE runs are placed at seeded random gaps among its AD runs (the run sheet states the rule,
+  `hopstudy.runsheet.ORDER_RULE`); a plan without extra controls draws nothing for this and is as it always was;
 - with a start date, day 1 is on that date and each later day on the next weekday (or the next day,
   weekends included).
 """
@@ -61,17 +61,6 @@ class Plan:
 
     def counts(self) -> pd.Series:
         return self.slots.groupby("condition_id", sort=False).size()
-
-
-ORDER_RULE = (
-    "Large-foot days come before small-foot days and, within a foot, the stiffer extension gain first."
-    " Within a day the experiments run in the printed slot order: randomised, or in blocks that hold"
-    " each condition once, shuffled. Where the plan has more CE slots than the minimum (extra CE"
-    " controls), they are shared out over that gain's days by their number of slots, and on such a"
-    " gain the day's CE runs are put at random gaps (drawn with the plan's seed) among its AD runs, one"
-    " in each equal stretch of the day: never two side by side while there are AD runs to separate"
-    " them, never after the day's last AD run, never bunched at the end."
-)
 
 
 def lab_dates(start: dt.date, days: int, weekends: bool = False) -> list[dt.date]:

@@ -36,6 +36,17 @@ SHEET_COLUMNS = [
     "rail_ok", "oiled", "notes",
 ]
 CONDITION_COLUMNS = ["day", "slot", "code", "foot_radius_m", "extension_gain", "controller", "ad_gain", "day_order"]
+# The order rule hopstudy.plan follows, printed on the sheet (keep the two in step).
+ORDER_RULE = (
+    "Large-foot days come before small-foot days and, within a foot, the stiffer extension gain first."
+    " Within a day the experiments run in the printed slot order: randomised, or in blocks that hold"
+    " each condition once, shuffled. Where the plan has more CE slots than the minimum (extra CE"
+    " controls), they are shared out over that gain's days by their number of slots, and on such a"
+    " gain the day's CE runs are put at random gaps (drawn with the plan's seed) among its AD runs, one"
+    " in each equal stretch of the day: never two side by side while there are AD runs to separate"
+    " them, never after the day's last AD run, never bunched at the end."
+)
+
 PASSIVE_COLUMNS = ["date", "duration_min", "charged_mah", "charger_log", "notes"]
 
 # The day table's columns: (heading, the experiment sheet's column it is copied into, or "", width %).
@@ -174,8 +185,6 @@ def _names(plan: Plan) -> tuple[str, str, str]:
 
 
 def run_sheet_html(plan: Plan, protocol: Protocol) -> str:
-    from hopstudy.plan import ORDER_RULE
-
     days = []
     for day, g in plan.slots.groupby("day", sort=True):
         rows = [

@@ -11,25 +11,32 @@ from pathlib import Path
 
 import pytest
 
-from hopstudy.plan import ORDER_RULE, check_plan, lab_dates, make_plan, replan
+from hopstudy.plan import check_plan, lab_dates, make_plan, replan
 from hopstudy.protocol import load_protocol
-from hopstudy.runsheet import DAY_COLUMNS, PASSIVE_TABLE, passive_sheet_csv, run_sheet_csv, run_sheet_html
+from hopstudy.runsheet import (
+    DAY_COLUMNS,
+    ORDER_RULE,
+    PASSIVE_TABLE,
+    passive_sheet_csv,
+    run_sheet_csv,
+    run_sheet_html,
+)
 from tests.conftest import PROTOCOL_PATH, run_cli
 
 A4_LANDSCAPE_PT = (841.89, 595.28)
 
 
-def pilot_protocol(tmp_path: Path, min_per_condition: int = 5) -> Path:
+def pilot_protocol(tmp_path: Path, min_per_condition: int = 5, jumps: int = 25) -> Path:
     """A pilot: one foot, one extension gain, two AD coefficients (plus CE), `min_per_condition` each."""
     text = PROTOCOL_PATH.read_text(encoding="utf-8")
-    for old, new in [("foot_radius_m = [0.051, 0.038]", "foot_radius_m = [0.051]"),
+    for old, new in [("jumps = 25", f"jumps = {jumps}"), ("foot_radius_m = [0.051, 0.038]", "foot_radius_m = [0.051]"),
                      ("extension_gains = [400, 300]", "extension_gains = [400]"),
                      ("ad_gains = [50, 100, 150, 200, 250]", "ad_gains = [100, 200]"),
                      ("min_experiments_per_condition = 10",
                       f"min_experiments_per_condition = {min_per_condition}")]:
         assert old in text
         text = text.replace(old, new)
-    path = tmp_path / f"pilot-{min_per_condition}.toml"
+    path = tmp_path / f"pilot-{min_per_condition}-{jumps}.toml"
     path.write_text(text, encoding="utf-8")
     return path
 

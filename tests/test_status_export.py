@@ -57,9 +57,13 @@ def test_status_counts_what_is_planned_run_damaged_and_pending(study_wh):
     assert st["raw_files"]["lines_damaged"] == damaged and st["raw_files"]["charger_records"] > 0
     assert st["jumps"]["detected"] == n_jumps
     assert st["jumps"]["rejected"] == 1 and st["jumps"]["pending_review"] == n_jumps - 1
-    assert st["analysis_stale"] is True
+    assert st["analysis"] == "not run yet" and st["analysis_stale"] is None  # never analysed: not "stale"
+    assert sum(d["planned"] for d in st["days"]) == 240 and sum(d["run"] for d in st["days"]) == n_exp - st[
+        "experiments"]["unplanned"]
+    assert sum(d["pending_jumps"] for d in st["days"]) == n_jumps - 1
     text = run_cli("status", "--warehouse", str(path)).stdout
-    assert f"{n_jumps - 1} pending review" in text and "analysis: stale" in text
+    assert f"{n_jumps - 1} pending review" in text and "analysis: not run yet" in text
+    assert "next: hopstudy review  (" in text
 
 
 def test_export_import_round_trip_is_exact(study_wh, tmp_path):

@@ -83,6 +83,14 @@ def status_counts(wh: Warehouse) -> dict[str, dict]:
                 SELECT count(*) AS unsegmented_pot_logs FROM raw_files r
                 WHERE r.kind = 'pot' AND r.status = 'current'
                   AND NOT EXISTS (SELECT 1 FROM jump_detections d WHERE d.source_sha256 = r.sha256)"""))
+    if wh.has_relation("experiments"):
+        out["experiments"].update(_one(wh, """
+            SELECT count(*) FILTER (WHERE status = 'missing_passive') AS missing_passive,
+                   count(*) FILTER (WHERE status = 'missing_charge') AS missing_charge,
+                   count(*) FILTER (WHERE status = 'excluded_flagged_charge') AS flagged_charge
+            FROM experiments"""))
+    if out["plan"]["latest_plan"]:
+        out["days"] = days_status(wh, out["plan"]["latest_plan"])
     if wh.has_relation("predictions"):
         out["predictions"] = _one(wh, """
             SELECT count(DISTINCT run_id) AS runs, count(*) AS points,
@@ -90,3 +98,34 @@ def status_counts(wh: Warehouse) -> dict[str, dict]:
                    count(*) FILTER (WHERE calibrated_joules IS NOT NULL) AS calibrated_points
             FROM predictions""")
     return out
+
+
+def days_status(wh: Warehouse, plan_id: str) -> list[dict]:
+    """Per day of the plan: its date, and how many of its experiments are planned, run (on an ingested
+    sheet), ingested (charge and pot log in the warehouse), segmented (jumps detected) and reviewed
+    (every jump decided), with the jumps still pending."""
+    has = {name: wh.has_relation(name) for name in ("experiments", "jumps", "pot_logs", "plan_days")}
+    runs = "SELECT NULL::TEXT AS experiment_id, NULL::DATE AS ran_on, NULL::BOOLEAN AS ingested WHERE FALSE"
+    if has["experiments"]:
+        pot_in = ("pot_sha256 IS NULL OR pot_sha256 IN (SELECT source_sha256 FROM pot_logs WHERE status = 'current')"
+                  if has["pot_logs"] else "pot_sha256 IS NULL")
+        runs = f"""SELECT experiment_id, min(date) AS ran_on,
+                          bool_and(charged_mah IS NOT NULL AND ({pot_in})) AS ingested
+                   FROM experiments GROUP BY 1"""
+    jumps = "SELECT NULL::TEXT AS experiment_id, 0 AS n, 0 AS pending WHERE FALSE"
+    if has["jumps"]:
+        jumps = """SELECT experiment_id, count(*) AS n, count(*) FILTER (WHERE decision = 'pending') AS pending
+                   FROM jumps GROUP BY 1"""
+    dates = ("SELECT day, strftime(date, '%Y-%m-%d') AS date FROM plan_days WHERE plan_id = $plan_id"
+             if has["plan_days"] else "SELECT NULL::INTEGER AS day, NULL::TEXT AS date WHERE FALSE")
+    cur = wh.con.execute(f"""
+        WITH runs AS ({runs}), jumps_by AS ({jumps}), dates AS ({dates})
+        SELECT s.day, any_value(d.date) AS date, count(*) AS planned, count(r.experiment_id) AS run,
+               count(*) FILTER (WHERE r.ingested) AS ingested, count(*) FILTER (WHERE j.n > 0) AS segmented,
+               count(*) FILTER (WHERE j.n > 0 AND j.pending = 0) AS reviewed,
+               coalesce(sum(j.pending), 0) AS pending_jumps, strftime(min(r.ran_on), '%Y-%m-%d') AS ran_on
+        FROM plan_slots s LEFT JOIN runs r USING (experiment_id) LEFT JOIN jumps_by j USING (experiment_id)
+             LEFT JOIN dates d ON d.day = s.day
+        WHERE s.plan_id = $plan_id GROUP BY s.day ORDER BY s.day""", {"plan_id": plan_id})
+    names = [d[0] for d in cur.description]
+    return [{n: (int(v) if isinstance(v, (int, float)) else v) for n, v in zip(names, row)} for row in cur.fetchall()]
