@@ -180,9 +180,9 @@ def _plan_foot(
     return phases
 
 
-def _phase_experiments(ph: _Phase, rng: np.random.Generator) -> list[tuple[Condition, bool]]:
+def _phase_experiments(ph: _Phase, rng: np.random.Generator) -> list[Condition]:
     """Replicate sets (each condition still needed once, shuffled), with the extra CE controls spread
-    evenly through them; each item says whether it is an extra control."""
+    evenly through them."""
     members = [c for c in ph.conditions if c.controller == "AD"] + ([ph.ce] if ph.ce else [])
     required: list[Condition] = []
     for r in range(max((ph.needs[c.condition_id] for c in members), default=0)):
@@ -194,10 +194,10 @@ def _phase_experiments(ph: _Phase, rng: np.random.Generator) -> list[tuple[Condi
     # day gets its share of the controls instead of the gain's last day getting them all
     extra_at = {(2 * i + 1) * size // (2 * n_extra) for i in range(n_extra)}
     rest = iter(required)
-    return [(ph.ce, True) if i in extra_at else (next(rest), False) for i in range(size)]
+    return [ph.ce if i in extra_at else next(rest) for i in range(size)]
 
 
-def _ensure_ce_per_day(seq: list[tuple[Condition, bool]], ph: _Phase, per_day: int) -> None:
+def _ensure_ce_per_day(seq: list[Condition], ph: _Phase, per_day: int) -> None:
     """Swap experiments so each day the phase touches holds at least one of its CE runs."""
     if ph.ce is None:
         return
@@ -205,10 +205,10 @@ def _ensure_ce_per_day(seq: list[tuple[Condition, bool]], ph: _Phase, per_day: i
     for i in range(len(seq)):
         by_day.setdefault((ph.start + i) // per_day, []).append(i)
     for day, idx in by_day.items():
-        if any(seq[i][0].controller == "CE" for i in idx):
+        if any(seq[i].controller == "CE" for i in idx):
             continue
         for other, oidx in by_day.items():
-            ce_at = [i for i in oidx if seq[i][0].controller == "CE"]
+            ce_at = [i for i in oidx if seq[i].controller == "CE"]
             if other != day and len(ce_at) > 1:
                 j, k = ce_at[-1], idx[-1]
                 seq[j], seq[k] = seq[k], seq[j]
@@ -370,7 +370,7 @@ def _schedule(
             seq = _phase_experiments(ph, rng)
             _ensure_ce_per_day(seq, ph, per_day)
             chunk: dict[int, list[Condition]] = {}
-            for i, (c, _) in enumerate(seq):
+            for i, c in enumerate(seq):
                 chunk.setdefault((ph.start + i) // per_day, []).append(c)
             for d, members in chunk.items():
                 day_groups[d].append((members, ph.ce_count > ph.ce_need))

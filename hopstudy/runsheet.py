@@ -66,7 +66,8 @@ _TEMPLATE = """<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>Run sheet {{ plan.plan_id }}</title>
 <style>
 @page { size: A4 landscape; margin: 10mm 10mm 12mm;
-        @bottom-right { content: "{{ plan.plan_id }} · page " counter(page) " of " counter(pages); font-size: 7pt; } }
+        @bottom-right { content: "{{ plan.plan_id }} · page " counter(page) " of " counter(pages);
+                        font: 7pt "DejaVu Sans", "Liberation Sans", Arial, sans-serif; } }
 body { font: 10pt/1.3 "DejaVu Sans", "Liberation Sans", Arial, sans-serif; margin: 1.5cm; }
 table { border-collapse: collapse; width: 100%; table-layout: fixed; margin: 0.3em 0 0.8em; }
 thead { display: table-header-group; }
