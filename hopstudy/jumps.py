@@ -59,6 +59,7 @@ class Settings:
     min_flight_samples: int = 20
     min_rise_m: float = 0.005
     min_after_apex_s: float = 0.008
+    catch_clearance_m: float = 0.005
     flight_g_tolerance_frac: float = 0.5
     g_m_per_s2: float = G_M_PER_S2
 
@@ -327,6 +328,13 @@ def _one_jump(t: np.ndarray, h: np.ndarray, ib: int, lo_limit: int, hi_limit: in
         flags.add("no_apex")
     if abs(rise - ballistic) > max(s.ballistic_tolerance_m, s.ballistic_tolerance_frac * abs(rise)):
         flags.add("ballistic_mismatch")
+    # A catch stops the fall above the bed; a flight that follows its parabola back down to the bed
+    # surface (where the robot touched down, or lifted off when no touchdown was found) landed again.
+    bed_m = h_td if "no_release" not in flags and np.isfinite(h_td) else h_lo
+    u_catch = t_catch - tc
+    catch_fit_m = coeffs[0] + coeffs[1] * u_catch + coeffs[2] * u_catch * u_catch
+    if catch_fit_m < bed_m + s.catch_clearance_m:
+        flags.add("no_catch")
     vals.update(out)
     return _Found({**vals, "first": first, "last": last}, flags)
 
@@ -352,7 +360,8 @@ def _segment_one(t: np.ndarray, h: np.ndarray, mark_m: float, s: Settings) -> li
             continue
         jump = _one_jump(t, h, ib, lo_limit, hi_limit, mark_m, s)
         if found and jump.values["t_release_s"] < found[-1].values["t_catch_s"] + 0.05:
-            found[-1].flags.add("no_catch")
+            # No fall from rest since the last flight: the hand dipped the robot while catching it, or it
+            # landed again uncaught (which the catch-height check of that jump flags). Not a new jump.
             continue
         found.append(jump)
     return found
@@ -470,18 +479,21 @@ class JumpsReport:
     n_kept: int = 0
 
 
-def _expected_for(wh, protocol) -> Callable[[str], tuple[int, float]]:
-    """Per-experiment expected jump count and start mark (from the given protocol, the experiment's
-    stored protocol, the newest stored one, or the paper's 25 jumps and 0.42 m)."""
+def _expected_for(wh, protocol) -> Callable[[str, str], tuple[int, float]]:
+    """Per pot log (experiment id, SHA-256): the expected jump count and the start mark. The count is
+    the experiment sheet's `jumps` when the sheet is ingested (the experimenter's count of what was
+    performed, e.g. 24 with the reason in the notes), else the protocol's: the given protocol, the
+    experiment's stored protocol, the newest stored one, or the paper's 25 jumps. The start mark
+    comes from that protocol (0.42 m by default)."""
     from hopstudy.protocol import Protocol
     from hopstudy.store import jumps_sql, plan_sql
 
-    if protocol is not None:
-        fixed = (protocol.experiment.jumps, protocol.experiment.start_mark_m)
-        return lambda _e: fixed
+    by_pot, by_sheet = jumps_sql.sheet_jump_counts(wh)
     cache: dict[str | None, tuple[int, float]] = {}
 
     def lookup(pid: str | None) -> tuple[int, float]:
+        if protocol is not None:
+            return protocol.experiment.jumps, protocol.experiment.start_mark_m
         if pid not in cache:
             content = plan_sql.load_protocol_json(wh, pid) if wh.has_relation("protocols") else None
             if content is None:
@@ -492,7 +504,13 @@ def _expected_for(wh, protocol) -> Callable[[str], tuple[int, float]]:
         return cache[pid]
 
     by_experiment = jumps_sql.experiment_protocol_ids(wh)
-    return lambda e: lookup(by_experiment.get(e))
+
+    def expected(experiment_id: str, source_sha256: str) -> tuple[int, float]:
+        jumps, mark_m = lookup(by_experiment.get(experiment_id))
+        sheet = by_pot.get(source_sha256, by_sheet.get(experiment_id))
+        return (sheet if sheet is not None else jumps), mark_m
+
+    return expected
 
 
 def _segmentation_key(expected: int | None, mark_m: float, settings: Settings) -> str:
@@ -533,7 +551,7 @@ def segment_all(wh, protocol=None, settings: Settings = Settings(), everything: 
     per_experiment, n_samples, n_jumps, n_flagged, seg_seconds = [], 0, 0, 0, 0.0
     n_kept = 0
     for row in logs.itertuples(index=False):
-        expected, mark_m = expected_for(row.experiment_id)
+        expected, mark_m = expected_for(row.experiment_id, row.source_sha256)
         key = _segmentation_key(expected, mark_m, settings)
         if done.get(row.source_sha256) == key:
             kept = jumps_sql.detection_counts(wh, row.source_sha256)

@@ -9,7 +9,10 @@ the history.
 
 from __future__ import annotations
 
+import difflib
 import math
+import re
+from collections.abc import Iterable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 
@@ -100,11 +103,140 @@ def accept_unflagged(wh: Warehouse, by: str) -> UnflaggedAccepted:
     return UnflaggedAccepted(len(rows), tuple(todo.jump_id), who, at)
 
 
-def review_queue(wh: Warehouse) -> pd.DataFrame:
-    """Every current jump, pending ones first (then accepted / rejected), with its queue position."""
+@dataclass(frozen=True)
+class Target:
+    """One id a reviewer named: a jump (`D02-E04/7`) or a whole experiment (`D02-E04`), and the
+    current jumps it stands for."""
+
+    name: str
+    jump_ids: tuple[str, ...]
+    is_experiment: bool
+
+
+@dataclass(frozen=True)
+class BulkDecision:
+    """What one review command wrote: per named id the jumps decided (or reset), all in one
+    transaction with one time stamp; `unchanged` counts jumps a reset found already pending."""
+
+    decision: str
+    targets: tuple[Target, ...]
+    n_written: int
+    unchanged: int
+    decided_by: str
+    decided_at: datetime
+    reason: str | None
+
+
+def _normal(name: str) -> str:
+    """An id as a typo-tolerant key: upper case, numbers without leading zeros (`d3-e6` = `D03-E06`)."""
+    return re.sub(r"\d+", lambda m: str(int(m.group())), name.strip().upper())
+
+
+def _close(name: str, candidates: Iterable[str]) -> list[str]:
+    """The ids a mistyped one most likely meant: the same id but for case and zero padding, else the
+    closest spellings."""
+    pool = sorted(set(candidates))
+    same = [c for c in pool if _normal(c) == _normal(name)]
+    return same or difflib.get_close_matches(name, pool, n=2, cutoff=0.75)
+
+
+def _unknown(name: str, by_experiment: dict[str, tuple[str, ...]], jump_ids: set[str]) -> str:
+    experiment, slash, index = name.partition("/")
+    if slash and experiment in by_experiment:
+        n = len(by_experiment[experiment])
+        return f"{name} ({experiment} has jumps 1-{n})"
+    near = _close(name, jump_ids if slash else by_experiment)
+    return name + (f" (did you mean {' or '.join(near)}?)" if near else "")
+
+
+def resolve(state: pd.DataFrame, names: Iterable[str]) -> list[Target]:
+    """Turn ids into targets: a jump id, or an experiment id for all its current jumps. Every id that
+    is neither is refused, all of them in one message, each with the close ids it may have meant."""
+    by_experiment = state.groupby("experiment_id", sort=False)["jump_id"].agg(tuple).to_dict()
+    jump_ids = set(state.jump_id)
+    targets, unknown = [], []
+    for raw in names:
+        name = raw.strip()
+        if name in jump_ids:
+            targets.append(Target(name, (name,), False))
+        elif name in by_experiment:
+            targets.append(Target(name, by_experiment[name], True))
+        else:
+            unknown.append(_unknown(name, by_experiment, jump_ids))
+    if unknown:
+        raise HopstudyError(f"no such jump or experiment: {', '.join(unknown)} (ids are EXPERIMENT_ID or"
+                            " EXPERIMENT_ID/JUMP_INDEX; see `hopstudy review --list`)")
+    return targets
+
+
+def decide_many(wh: Warehouse, decision: str, names: Iterable[str], by: str, reason: str | None = None,
+                method: str = "manual") -> BulkDecision:
+    """Accept or reject (or, with `reset`, send back to pending) every jump the ids name: jump ids and
+    whole experiments, in one transaction. A rejection needs a reason; a reset leaves the history and
+    writes nothing for jumps already pending."""
+    if decision not in ("accepted", "rejected", "reset"):
+        raise HopstudyError(f"{decision}: unknown decision (accepted, rejected or reset)")
+    if method not in METHODS:
+        raise HopstudyError(f"{method}: unknown decision method (one of {', '.join(METHODS)})")
+    who = _who(by)
+    reason = reason.strip() if reason and reason.strip() else None
+    names = list(names)
+    if decision == "rejected" and reason is None:
+        raise HopstudyError(f"{', '.join(names)}: a rejection needs a reason (--reason TEXT)")
+    state = jumps_sql.review_state(wh)
+    targets = resolve(state, names)
+    current = state.set_index("jump_id")
+    seen: set[str] = set()
+    rows, unchanged = [], 0
+    for target in targets:
+        for jump_id in target.jump_ids:
+            if jump_id in seen:
+                continue
+            seen.add(jump_id)
+            if decision == "reset" and current.at[jump_id, "decision"] == "pending":
+                unchanged += 1
+                continue
+            rows.append({"jump_id": jump_id, "signal_sha256": current.at[jump_id, "signal_sha256"],
+                         "decision": decision, "reason": reason, "decided_by": who, "method": method})
+    at = _now()
+    jumps_sql.insert_decisions(wh, rows, at)
+    return BulkDecision(decision, tuple(targets), len(rows), unchanged, who, at, reason)
+
+
+def check_conflicts(accept: Iterable[str], reject: Iterable[str], reset: Iterable[str]) -> None:
+    """Refuse one id named for two opposite actions in the same command."""
+    groups = {"--accept": set(accept), "--reject": set(reject), "--reset": set(reset)}
+    names = list(groups)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            both = sorted(groups[a] & groups[b])
+            if both:
+                raise HopstudyError(f"{', '.join(both)}: named with both {a} and {b}")
+
+
+def review_queue(wh: Warehouse, *, pending: bool = False, decided: bool = False, flagged: bool = False,
+                 experiment: str | None = None) -> pd.DataFrame:
+    """Current jumps, pending ones first (then accepted / rejected), with their queue position.
+    The filters combine: only pending, only decided, only flagged (any automatic flag, whatever the
+    decision), one experiment (an unknown id is refused, with the close ids)."""
+    if pending and decided:
+        raise HopstudyError("a jump is either pending or decided: choose one of --pending, --decided")
     frame = jumps_sql.jumps_frame(wh)
     frame.insert(0, "position", np.arange(1, len(frame) + 1))
-    return frame
+    if experiment is not None:
+        known = set(frame.experiment_id)
+        if experiment not in known:
+            near = _close(experiment, known)
+            raise HopstudyError(f"{experiment}: no such experiment among the jumps"
+                                + (f" (did you mean {' or '.join(near)}?)" if near else ""))
+        frame = frame[frame.experiment_id == experiment]
+    if pending:
+        frame = frame[frame.decision == "pending"]
+    if decided:
+        frame = frame[frame.decision != "pending"]
+    if flagged:
+        frame = frame[frame.auto_flags.fillna("") != ""]
+    return frame.reset_index(drop=True)
 
 
 def review_progress(wh: Warehouse) -> dict[str, int]:

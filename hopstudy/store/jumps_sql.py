@@ -156,17 +156,56 @@ def jump_row(wh: Warehouse, jump_id: str) -> dict | None:
 
 
 def insert_decisions(wh: Warehouse, rows: list[dict], decided_at: datetime) -> int:
-    """Append decisions (jump_id, signal_sha256, decision, reason, decided_by, method)."""
+    """Append decisions (jump_id, signal_sha256, decision, reason, decided_by, method), all in one
+    transaction and one bulk insert (a whole study's jumps at once stays well under a second)."""
     if not rows:
         return 0
-    with wh.transaction() as con:
-        con.executemany(
+    frame = pd.DataFrame({
+        "jump_id": [r["jump_id"] for r in rows], "signal_sha256": [r["signal_sha256"] for r in rows],
+        "decision": [r["decision"] for r in rows], "reason": [r.get("reason") for r in rows],
+        "decided_by": [r["decided_by"] for r in rows], "method": [r["method"] for r in rows],
+    }).astype(object)
+    with wh.transaction() as con, wh.registered("new_decisions", frame):
+        con.execute(
             "INSERT INTO review_decisions (jump_id, signal_sha256, decision, reason, decided_by, decided_at, method)"
-            " VALUES (?, ?, ?, ?, ?, ?, ?)",
-            [[r["jump_id"], r["signal_sha256"], r["decision"], r.get("reason"), r["decided_by"], decided_at,
-              r["method"]] for r in rows],
-        )
+            " SELECT jump_id, signal_sha256, decision, reason, decided_by, ?::TIMESTAMPTZ, method FROM new_decisions"
+            " ORDER BY jump_id", [decided_at]).fetchall()
     return len(rows)
+
+
+def review_state(wh: Warehouse) -> pd.DataFrame:
+    """Every current jump's id, experiment, index, signal hash, flags and decision in force (compact:
+    what resolving ids and bulk decisions need, without the measures)."""
+    _require_jumps(wh)
+    return wh.query_df(
+        "SELECT jump_id, experiment_id, jump_index, signal_sha256, auto_flags, decision FROM jumps"
+        " ORDER BY experiment_id, jump_index"
+    )
+
+
+def experiment_days(wh: Warehouse) -> dict[str, tuple[int | None, str | None]]:
+    """experiment_id -> (planned day, run date) from the current sheet rows, where ingested."""
+    if not wh.has_relation("experiments_raw"):
+        return {}
+    rows = wh.con.execute(
+        "SELECT experiment_id, min(day), min(date)::TEXT FROM experiments_raw WHERE status = 'current'"
+        " GROUP BY experiment_id"
+    ).fetchall()
+    return {e: (None if d is None else int(d), date) for e, d, date in rows}
+
+
+def sheet_jump_counts(wh: Warehouse) -> tuple[dict[str, int], dict[str, int]]:
+    """Jumps the experiment sheet says were performed, from its current rows: by the pot log's
+    SHA-256 the row names, and by experiment id (a repeated experiment: its latest run's)."""
+    if not (wh.has_relation("experiments_raw") and "jumps" in wh.columns("experiments_raw")):
+        return {}, {}
+    by_pot = {s: int(n) for s, n in wh.con.execute(
+        "SELECT pot_sha256, arg_max(jumps, run) FROM experiments_raw WHERE status = 'current'"
+        " AND pot_sha256 IS NOT NULL GROUP BY pot_sha256").fetchall()}
+    by_experiment = {e: int(n) for e, n in wh.con.execute(
+        "SELECT experiment_id, arg_max(jumps, run) FROM experiments_raw WHERE status = 'current'"
+        " GROUP BY experiment_id").fetchall()}
+    return by_pot, by_experiment
 
 
 def pending_unflagged(wh: Warehouse) -> pd.DataFrame:

@@ -51,6 +51,7 @@ class PotDamage:
     seq_start: int = 0
     seq_wrap_at_s: float | None = None
     t_ms_start: int = 0
+    missed_catches: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -75,6 +76,7 @@ class JumpTruth:
     touchdown_speed_m_per_s: float
     drop_in_window: bool
     damage_in_window: bool
+    caught: bool = True
 
 
 @dataclass(frozen=True)
@@ -150,10 +152,13 @@ class _Plan:
     apex_top: np.ndarray
     catch_top: np.ndarray
     hand_top: np.ndarray
+    missed: np.ndarray  # jumps not caught: they land on the bed again and are lifted from it
+    v_land: np.ndarray  # speed of a missed jump's second touchdown (0 for caught ones)
+    bed_rest: np.ndarray  # where a missed jump comes to rest in the bed
 
 
 def _plan(apex_com_m: np.ndarray, duration_s: float, com_offset_m: float, start_mark_m: float,
-          rng: np.random.Generator, wobble) -> _Plan:
+          rng: np.random.Generator, wobble, catch_after_apex_s=None, missed_catches=()) -> _Plan:
     n = len(apex_com_m)
     period = duration_s / n
     if period < 8.5:
@@ -179,11 +184,30 @@ def _plan(apex_com_m: np.ndarray, duration_s: float, com_offset_m: float, start_
     t_ext = 1.7 * (liftoff - bottom) / v_lo
     t_up = v_lo / g
     t_after_apex = rng.uniform(0.35, 0.75, n) * t_up
+    if catch_after_apex_s is not None:
+        t_after_apex = np.asarray(catch_after_apex_s, dtype=float).copy()
+        if t_after_apex.shape != (n,) or np.any(t_after_apex <= 0):
+            raise HopstudyError(f"potlog: catch_after_apex_s needs {n} positive times")
+        if np.any(apex_top - 0.5 * g * t_after_apex**2 <= bed_top):
+            raise HopstudyError("potlog: a catch after the robot is back on the bed is a missed catch"
+                                " (use PotDamage.missed_catches)")
+    missed = np.zeros(n, dtype=bool)
+    for k in missed_catches:
+        if not 1 <= k <= n:
+            raise HopstudyError(f"potlog: missed_catches names jump {k}, log has {n}")
+        missed[k - 1] = True
+    # A missed catch: the flight goes on down to the bed, a second (shallower) stance stops it there.
+    t_to_bed = np.sqrt(2.0 * (apex_top - bed_top) / g)
+    t_after_apex = np.where(missed, t_to_bed, t_after_apex)
     t_flight = t_up + t_after_apex
     catch_top = apex_top - 0.5 * g * t_after_apex**2
     v_catch = g * t_after_apex
     t_dec = rng.uniform(0.04, 0.07, n)
     hand_top = catch_top - v_catch * t_dec / 2.0
+    bed_rest = bed_top - 0.6 * depth
+    v_land = np.where(missed, v_catch, 0.0)
+    t_dec = np.where(missed, 1.7 * (bed_top - bed_rest) / np.maximum(v_land, 1e-9), t_dec)
+    hand_top = np.where(missed, bed_rest, hand_top)
     t_hand = rng.uniform(0.3, 0.8, n)
     t_raise = rng.uniform(1.0, 2.0, n)
     lengths = np.stack([t_low, t_hold, t_fall, t_comp, t_ext, t_flight, t_dec, t_hand, t_raise], axis=1)
@@ -191,7 +215,8 @@ def _plan(apex_com_m: np.ndarray, duration_s: float, com_offset_m: float, start_
     bounds[:, 0] = np.r_[0.0, start[:-1] + lengths[:-1].sum(axis=1)] if n else 0.0
     bounds[:, 1] = start
     bounds[:, 2:] = start[:, None] + np.cumsum(lengths, axis=1)
-    return _Plan(bounds, clamp, hold, release, bed_top, bottom, liftoff, v_td, v_lo, apex_top, catch_top, hand_top)
+    return _Plan(bounds, clamp, hold, release, bed_top, bottom, liftoff, v_td, v_lo, apex_top, catch_top, hand_top,
+                 missed, v_land, bed_rest)
 
 
 def _hand_wobble(rng: np.random.Generator):
@@ -243,12 +268,16 @@ def _top_height(t: np.ndarray, plan: _Plan, wobble) -> tuple[np.ndarray, np.ndar
     put(_FLIGHT, lambda i, k: plan.liftoff[k] + plan.v_lo[k] * tau[i] - 0.5 * g * tau[i] ** 2, 1)
     dec_len = b[:, _CATCH + 1] - b[:, _CATCH]
     v_catch = (plan.hand_top - plan.catch_top) * 2.0 / dec_len
-    put(_CATCH, lambda i, k: plan.catch_top[k] + v_catch[k] * tau[i] - 0.5 * v_catch[k] / dec_len[k] * tau[i] ** 2, 1)
+    put(_CATCH, lambda i, k: np.where(
+        plan.missed[k], _hermite(plan.catch_top[k], -plan.v_land[k] * dec_len[k], plan.bed_rest[k], 0.0, s[i]),
+        plan.catch_top[k] + v_catch[k] * tau[i] - 0.5 * v_catch[k] / dec_len[k] * tau[i] ** 2), 1)
     w_hand = wobble(b[:, _HAND])
     w_raise = wobble(b[:, _RAISE])
-    put(_HAND, lambda i, k: plan.hand_top[k] + 0.5 * (jit[i] - w_hand[k]), 1)
-    hand_end = plan.hand_top + 0.5 * (w_raise - w_hand)
-    put(_RAISE, lambda i, k: _cosine_ramp(hand_end[k], plan.clamp[k + 1], s[i]) + 0.5 * (jit[i] - w_raise[k]) * (1 - s[i]))
+    resting = np.where(plan.missed, 0.0, 0.5)  # in the bed the hand's wobble does not reach the robot
+    put(_HAND, lambda i, k: plan.hand_top[k] + resting[k] * (jit[i] - w_hand[k]), 1)
+    hand_end = plan.hand_top + resting * (w_raise - w_hand)
+    put(_RAISE, lambda i, k: _cosine_ramp(hand_end[k], plan.clamp[k + 1], s[i])
+        + resting[k] * (jit[i] - w_raise[k]) * (1 - s[i]))
     if after_all.any():
         h[after_all] = plan.clamp[n]
         mode[after_all] = 0
@@ -303,15 +332,20 @@ def write_pot_log(
     start_mark_m: float = START_MARK_M,
     noise_counts: float = 0.35,
     mode_column: bool = True,
+    catch_after_apex_s: Sequence[float] | None = None,
 ) -> PotTruth:
-    """Write one experiment's pot log to `path` (one jump per entry of `apex_com_m`); return its truth."""
+    """Write one experiment's pot log to `path` (one jump per entry of `apex_com_m`); return its truth.
+
+    `catch_after_apex_s` fixes each jump's time from the apex to the catch (by default 35-75 % of
+    its rise time); `damage.missed_catches` lets jumps fall back onto the bed uncaught."""
     rng = np.random.default_rng(seed)
     apex = np.asarray(apex_com_m, dtype=float)
     n_jumps = apex.size
     if n_jumps == 0:
         raise HopstudyError("potlog: at least one jump is needed")
     wobble = _hand_wobble(rng)
-    plan = _plan(apex, duration_s, com_offset_m, start_mark_m, rng, wobble)
+    plan = _plan(apex, duration_s, com_offset_m, start_mark_m, rng, wobble, catch_after_apex_s,
+                 damage.missed_catches)
     n_board = round(duration_s * rate_hz)
     t_phys = np.arange(n_board) / rate_hz
     top, mode = _top_height(t_phys, plan, wobble)
@@ -479,7 +513,7 @@ def write_pot_log(
             t_bottom_s=to_ts(b[_EXTEND])[0],
             t_liftoff_s=t_lo,
             t_apex_s=float(t_lo + t_up),
-            t_catch_s=to_ts(b[_CATCH])[0],
+            t_catch_s=float("nan") if plan.missed[k] else to_ts(b[_CATCH])[0],
             release_m=float(plan.release[k] + com_offset_m),
             touchdown_m=float(plan.touchdown[k] + com_offset_m),
             bottom_m=float(plan.bottom[k] + com_offset_m),
@@ -490,6 +524,7 @@ def write_pot_log(
             touchdown_speed_m_per_s=float(plan.v_td[k]),
             drop_in_window=any(d.jump_index == k + 1 for d in drops),
             damage_in_window=bool(np.any((bad_phys >= b[_FALL]) & (bad_phys <= b[_CATCH]))),
+            caught=not plan.missed[k],
         ))
     return PotTruth(
         path=Path(path),
