@@ -239,6 +239,20 @@ def review_queue(wh: Warehouse, *, pending: bool = False, decided: bool = False,
     return frame.reset_index(drop=True)
 
 
+def experiment_days(wh: Warehouse, experiment_ids: Iterable[str]) -> dict[str, dict]:
+    """Per experiment the day it belongs to, for grouping the queue: the plan's day and the run date
+    from the sheet where ingested, else the day number in a `Dnn-Enn` id, else none."""
+    known = jumps_sql.experiment_days(wh)
+    out = {}
+    for e in experiment_ids:
+        day, date = known.get(e, (None, None))
+        if day is None:
+            m = re.match(r"^D(\d+)-", e)
+            day = int(m.group(1)) if m else None
+        out[e] = {"day": day, "date": date}
+    return out
+
+
 def review_progress(wh: Warehouse) -> dict[str, int]:
     """How many current jumps are pending, accepted and rejected."""
     frame = jumps_sql.jumps_frame(wh)

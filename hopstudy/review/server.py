@@ -172,11 +172,13 @@ class ReviewServer(ThreadingHTTPServer):
     def queue(self) -> dict[str, Any]:
         with self.warehouse() as wh:
             frame = decisions.review_queue(wh)
+            days = decisions.experiment_days(wh, frame.experiment_id.unique())
         keep = [c for c in _QUEUE_COLUMNS if c in frame.columns]
         return {
             "reviewer": self.reviewer,
             "progress": _progress(frame),
             "jumps": to_json_value(frame[keep]),
+            "experiments": to_json_value(days),
         }
 
     def jump(self, jump_id: str) -> dict[str, Any]:
@@ -202,6 +204,21 @@ class ReviewServer(ThreadingHTTPServer):
             }),
             "progress": progress,
         }
+
+    def decide_experiment(self, experiment_id: str, decision: str, reason: str | None) -> dict[str, Any]:
+        """Accept or reject every current jump of one experiment (one transaction)."""
+        with self.warehouse() as wh:
+            state = jumps_sql.review_state(wh)
+            if experiment_id not in set(state.experiment_id):
+                raise ApiError(HTTPStatus.NOT_FOUND, f"{experiment_id}: no such experiment in {wh.path}")
+            made = decisions.decide_many(wh, decision, [experiment_id], by=self.reviewer, reason=reason,
+                                         method=PAGE_METHOD)
+            frame = decisions.review_queue(wh, experiment=experiment_id)
+            progress = decisions.review_progress(wh)
+        progress["decided"] = progress["accepted"] + progress["rejected"]
+        keep = [c for c in _QUEUE_COLUMNS if c in frame.columns]
+        return {"ok": True, "experiment_id": experiment_id, "n_decided": made.n_written,
+                "jumps": to_json_value(frame[keep]), "progress": progress}
 
     def warehouse(self) -> _ShortWarehouse:
         return _ShortWarehouse(self)
@@ -246,7 +263,8 @@ def _read_static(name: str) -> bytes:
 
 
 class ReviewHandler(BaseHTTPRequestHandler):
-    """Routes: GET /, GET /static/<fixed names>, GET /api/queue, GET /api/jump/<id>, POST /api/decision."""
+    """Routes: GET /, GET /static/<fixed names>, GET /api/queue, GET /api/jump/<id>, POST /api/decision
+    (one jump), POST /api/experiment-decision (every jump of one experiment)."""
 
     server: ReviewServer
     server_version = "hopstudy-review"
@@ -312,15 +330,16 @@ class ReviewHandler(BaseHTTPRequestHandler):
             raise ApiError(HTTPStatus.NOT_FOUND, "not found")
 
     def _post(self, path: str) -> None:
-        if path != "/api/decision":
+        if path not in ("/api/decision", "/api/experiment-decision"):
             raise ApiError(HTTPStatus.NOT_FOUND, "not found")
         self._check_same_origin()
         payload = self._read_json()
-        jump_id = payload.get("jump_id")
+        key = "jump_id" if path == "/api/decision" else "experiment_id"
+        target = payload.get(key)
         decision = _DECISIONS.get(str(payload.get("decision", "")).strip().lower())
         reason = payload.get("reason")
-        if not isinstance(jump_id, str) or not jump_id:
-            raise ApiError(HTTPStatus.BAD_REQUEST, "jump_id is missing")
+        if not isinstance(target, str) or not target:
+            raise ApiError(HTTPStatus.BAD_REQUEST, f"{key} is missing")
         if decision is None:
             raise ApiError(HTTPStatus.BAD_REQUEST, "decision must be 'accepted' or 'rejected'")
         if reason is not None and not isinstance(reason, str):
@@ -328,7 +347,10 @@ class ReviewHandler(BaseHTTPRequestHandler):
         reason = reason.strip() if reason else None
         if decision == "rejected" and not reason:
             raise ApiError(HTTPStatus.BAD_REQUEST, "a reject needs a reason")
-        self._send_json(HTTPStatus.OK, self.server.decide(jump_id, decision, reason or None))
+        if path == "/api/decision":
+            self._send_json(HTTPStatus.OK, self.server.decide(target, decision, reason or None))
+        else:
+            self._send_json(HTTPStatus.OK, self.server.decide_experiment(target, decision, reason or None))
 
     def _check_same_origin(self) -> None:
         origin = self.headers.get("Origin")

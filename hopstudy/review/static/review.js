@@ -18,6 +18,11 @@
     current: null,
     progress: null,
     view: null,
+    filter: "all",
+    experiments: {},
+    groups: new Map(),
+    days: new Map(),
+    rejecting: null,
     sending: false,
     loadSeq: 0,
   };
@@ -110,6 +115,17 @@
     $("counts").textContent = p.accepted + " accepted · " + p.rejected + " rejected · " + p.pending + " pending";
   }
 
+  // The queue is grouped by day and experiment (both collapsible); an experiment's jump items are
+  // made when its group first opens, so a study of 7,500 jumps stays light.
+
+  function matches(row, filter) {
+    const decision = decisionOf(row);
+    if (filter === "flagged") return flagList(row.auto_flags).length > 0;
+    if (filter === "pending") return decision === "pending";
+    if (filter === "decided") return decision !== "pending";
+    return true;
+  }
+
   function queueItem(row) {
     const li = document.createElement("li");
     li.dataset.jumpId = row.jump_id;
@@ -132,28 +148,162 @@
     li.title = decisionOf(row) + (flags.length ? " · flags: " + flags.join(", ") : "");
   }
 
-  function renderQueue() {
-    const list = $("queue");
-    const existing = new Map();
-    for (const li of list.children) existing.set(li.dataset.jumpId, li);
+  function dayLabel(info) {
+    if (!info || info.day === null || info.day === undefined) return "no day";
+    return "day " + info.day + (info.date ? " · " + info.date : "");
+  }
+
+  function button(text, cls, onClick) {
+    const b = document.createElement("button");
+    b.type = "button";
+    b.className = cls;
+    b.textContent = text;
+    b.addEventListener("click", (event) => {
+      event.preventDefault();
+      event.stopPropagation();
+      onClick();
+    });
+    return b;
+  }
+
+  function buildGroups() {
+    const root = $("queue");
+    root.replaceChildren();
+    state.groups = new Map();
+    state.days = new Map();
     for (const id of state.order) {
-      let li = existing.get(id);
-      if (!li) {
-        li = queueItem(state.byId.get(id));
-        list.append(li);
+      const row = state.byId.get(id);
+      const exp = row.experiment_id;
+      if (!state.groups.has(exp)) {
+        const info = state.experiments[exp] || {};
+        const dayKey = dayLabel(info);
+        if (!state.days.has(dayKey)) {
+          const day = document.createElement("details");
+          day.className = "day";
+          day.dataset.day = dayKey;
+          const summary = document.createElement("summary");
+          const name = cell("span", dayKey, "dname");
+          const counts = cell("span", "", "dcount");
+          summary.append(name, counts);
+          day.append(summary);
+          root.append(day);
+          state.days.set(dayKey, { el: day, counts: counts, experiments: [] });
+        }
+        const details = document.createElement("details");
+        details.className = "exp";
+        details.dataset.experimentId = exp;
+        const summary = document.createElement("summary");
+        summary.append(cell("span", exp, "ename"), cell("span", "", "ecount"),
+          button("accept all", "exp-accept", () => decideExperiment(exp, "accepted", null)),
+          button("reject all", "exp-reject", () => openReject({ experiment: exp })));
+        const list = document.createElement("ol");
+        list.className = "jumps";
+        details.append(summary, list);
+        details.addEventListener("toggle", () => {
+          if (details.open) fillGroup(exp);
+        });
+        state.days.get(dayKey).el.append(details);
+        state.days.get(dayKey).experiments.push(exp);
+        state.groups.set(exp, { el: details, list: list, ids: [], day: dayKey, filled: false });
       }
-      updateQueueItem(li, state.byId.get(id));
+      state.groups.get(exp).ids.push(id);
     }
+  }
+
+  function fillGroup(exp) {
+    const g = state.groups.get(exp);
+    if (!g || g.filled) return;
+    g.filled = true;
+    for (const id of g.ids) {
+      const li = queueItem(state.byId.get(id));
+      updateQueueItem(li, state.byId.get(id));
+      g.list.append(li);
+    }
+  }
+
+  function openGroup(exp) {
+    const g = state.groups.get(exp);
+    if (!g) return;
+    fillGroup(exp);
+    g.el.open = true;
+    state.days.get(g.day).el.open = true;
+  }
+
+  function countGroup(exp) {
+    const g = state.groups.get(exp);
+    let pending = 0;
+    let flagged = 0;
+    let shown = 0;
+    for (const id of g.ids) {
+      const row = state.byId.get(id);
+      if (decisionOf(row) === "pending") pending += 1;
+      if (flagList(row.auto_flags).length) flagged += 1;
+      if (matches(row, state.filter)) shown += 1;
+    }
+    g.el.querySelector(".ecount").textContent =
+      g.ids.length + " jumps · " + pending + " pending" + (flagged ? " · ⚑ " + flagged : "");
+    g.el.classList.toggle("done", pending === 0);
+    g.el.hidden = shown === 0;
+    return { total: g.ids.length, pending: pending, flagged: flagged, shown: shown };
+  }
+
+  function countDay(dayKey) {
+    const d = state.days.get(dayKey);
+    let total = 0;
+    let pending = 0;
+    let shown = 0;
+    for (const exp of d.experiments) {
+      const c = countGroup(exp);
+      total += c.total;
+      pending += c.pending;
+      shown += c.shown;
+    }
+    d.counts.textContent = d.experiments.length + (d.experiments.length === 1 ? " experiment · " : " experiments · ") + total + " jumps · " + pending + " pending";
+    d.el.hidden = shown === 0;
+  }
+
+  function renderQueue(experiments) {
+    const exps = experiments || [...state.groups.keys()];
+    const days = new Set();
+    for (const exp of exps) {
+      const g = state.groups.get(exp);
+      if (!g) continue;
+      days.add(g.day);
+      if (!g.filled) continue;
+      for (const li of g.list.children) updateQueueItem(li, state.byId.get(li.dataset.jumpId));
+    }
+    for (const day of days) countDay(day);
+  }
+
+  function setFilter(filter) {
+    state.filter = filter;
+    $("queue").dataset.filter = filter;
+    for (const b of $("filters").querySelectorAll("button")) {
+      b.classList.toggle("on", b.dataset.filter === filter);
+      b.setAttribute("aria-pressed", String(b.dataset.filter === filter));
+    }
+    renderQueue();
   }
 
   async function loadQueue() {
     const data = await api("/api/queue");
     $("reviewer").textContent = data.reviewer;
     state.progress = data.progress;
-    for (const row of data.jumps) {
-      if (!state.byId.has(row.jump_id)) state.order.push(row.jump_id);
+    state.experiments = data.experiments || {};
+    const rows = data.jumps.slice();
+    const dayOf = (row) => {
+      const info = state.experiments[row.experiment_id];
+      return info && info.day !== null && info.day !== undefined ? info.day : 1e9;
+    };
+    rows.sort((a, b) => dayOf(a) - dayOf(b) || (a.experiment_id < b.experiment_id ? -1 : a.experiment_id > b.experiment_id ? 1 : 0) ||
+      a.jump_index - b.jump_index);
+    state.order = [];
+    state.byId = new Map();
+    for (const row of rows) {
+      state.order.push(row.jump_id);
       state.byId.set(row.jump_id, row);
     }
+    buildGroups();
     renderProgress();
     renderQueue();
   }
@@ -171,8 +321,12 @@
   function step(delta) {
     if (!state.order.length) return;
     const i = state.order.indexOf(state.current);
-    const j = Math.min(Math.max(i + delta, 0), state.order.length - 1);
-    if (j !== i) show(state.order[j]);
+    for (let j = i + delta; j >= 0 && j < state.order.length; j += delta) {
+      if (matches(state.byId.get(state.order[j]), state.filter)) {
+        show(state.order[j]);
+        return;
+      }
+    }
   }
 
   // ---- one jump -------------------------------------------------------------------------------
@@ -182,9 +336,14 @@
     closeReject();
     state.current = id;
     if (decodeHash() !== id) history.replaceState(null, "", "#" + encodeURIComponent(id));
-    for (const li of $("queue").children) li.classList.toggle("current", li.dataset.jumpId === id);
-    const li = [...$("queue").children].find((el) => el.dataset.jumpId === id);
-    if (li) li.scrollIntoView({ block: "nearest" });
+    const row0 = state.byId.get(id);
+    if (row0) openGroup(row0.experiment_id);
+    for (const el of $("queue").querySelectorAll("li.current")) el.classList.remove("current");
+    const li = itemOf(id);
+    if (li) {
+      li.classList.add("current");
+      li.scrollIntoView({ block: "nearest" });
+    }
     renderHead();
     const seq = ++state.loadSeq;
     document.body.dataset.loaded = "";
@@ -201,6 +360,10 @@
       showBanner(err, "jump " + id);
       clearCharts();
     }
+  }
+
+  function itemOf(id) {
+    return $("queue").querySelector('li[data-jump-id="' + CSS.escape(id) + '"]');
   }
 
   function renderHead() {
@@ -266,7 +429,7 @@
       auto_flags: data.auto_flags,
     });
     state.byId.set(state.current, row);
-    const li = [...$("queue").children].find((el) => el.dataset.jumpId === state.current);
+    const li = itemOf(state.current);
     if (li) updateQueueItem(li, row);
     renderHead();
     renderHistory(data.history);
@@ -557,7 +720,7 @@
       state.byId.set(id, Object.assign(state.byId.get(id) || {}, result.jump, reason ? { reason: reason } : {}));
       state.progress = result.progress;
       renderProgress();
-      renderQueue();
+      renderQueue([state.byId.get(id).experiment_id]);
       const next = nextPendingAfter(id);
       if (next) {
         show(next);
@@ -575,9 +738,45 @@
     }
   }
 
-  function openReject() {
-    if (!state.current) return;
-    $("reject-id").textContent = state.current;
+  async function decideExperiment(exp, decision, reason) {
+    if (state.sending) return false;
+    state.sending = true;
+    document.body.classList.add("sending");
+    try {
+      const result = await api("/api/experiment-decision", {
+        method: "POST",
+        headers: { "Content-Type": "application/json", "X-Hopstudy-Token": TOKEN },
+        body: JSON.stringify({ experiment_id: exp, decision: decision, reason: reason || null }),
+      });
+      clearBanner();
+      for (const row of result.jumps) state.byId.set(row.jump_id, Object.assign(state.byId.get(row.jump_id) || {}, row));
+      state.progress = result.progress;
+      renderProgress();
+      renderQueue([exp]);
+      document.body.dataset.experimentDecided = exp + ":" + decision;
+      const cur = state.byId.get(state.current);
+      if (cur && cur.experiment_id === exp) {
+        const next = nextPendingAfter(state.current);
+        if (next && state.byId.get(next).experiment_id !== exp) show(next);
+        else renderHead();
+      }
+      return true;
+    } catch (err) {
+      showBanner(err, "decision on " + exp + " not saved");
+      return false;
+    } finally {
+      state.sending = false;
+      document.body.classList.remove("sending");
+    }
+  }
+
+  function openReject(target) {
+    const exp = target && target.experiment;
+    if (!exp && !state.current) return;
+    state.rejecting = exp ? { experiment: exp } : null;
+    $("reject-id").textContent = exp
+      ? exp + " (all " + state.groups.get(exp).ids.length + " jumps)"
+      : state.current;
     $("reason-error").hidden = true;
     $("reject-form").hidden = false;
     $("reason").value = "";
@@ -585,6 +784,7 @@
   }
 
   function closeReject() {
+    state.rejecting = null;
     $("reject-form").hidden = true;
     $("reason-error").hidden = true;
     if (document.activeElement === $("reason")) $("reason").blur();
@@ -598,7 +798,8 @@
       $("reason").focus();
       return;
     }
-    const ok = await decide("rejected", reason);
+    const target = state.rejecting;
+    const ok = target ? await decideExperiment(target.experiment, "rejected", reason) : await decide("rejected", reason);
     if (ok) closeReject();
   }
 
@@ -619,7 +820,7 @@
       decide("accepted", null);
     } else if (key === "r") {
       event.preventDefault();
-      openReject();
+      openReject(null);
     } else if (key === "n") {
       event.preventDefault();
       step(1);
@@ -643,7 +844,8 @@
 
   async function start() {
     $("accept").addEventListener("click", () => decide("accepted", null));
-    $("reject").addEventListener("click", openReject);
+    $("reject").addEventListener("click", () => openReject(null));
+    for (const b of $("filters").querySelectorAll("button")) b.addEventListener("click", () => setFilter(b.dataset.filter));
     $("next").addEventListener("click", () => step(1));
     $("prev").addEventListener("click", () => step(-1));
     $("reject-form").addEventListener("submit", submitReject);
