@@ -106,6 +106,30 @@ def test_jump_count_other_than_the_protocol_flags_every_jump(tmp_path):
     assert _segment(log, expected=None).n_flagged == 0
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_late_catch_above_the_bed_is_a_catch(tmp_path, seed):
+    """Low jumps caught 80 ms after the apex: the hand's dip after the catch goes below the stance
+    threshold, which used to read as a second landing (`no_catch`). The robot never reached the bed."""
+    truth = write_pot_log(tmp_path / "a.log", "E", apex_com_m=parametric_apex_com_m(10, seed, 0.37), seed=seed,
+                          duration_s=90, catch_after_apex_s=[0.08] * 10)
+    assert all(j.caught and j.t_catch_s - j.t_apex_s == pytest.approx(0.08, abs=1e-3) for j in truth.jumps)
+    result = _segment(parse_pot_log(truth.path), expected=10)
+    assert [j.flags for j in result.jumps] == [()] * 10
+    assert [j.t_catch_s for j in result.jumps] == pytest.approx([j.t_catch_s for j in truth.jumps], abs=0.005)
+
+
+def test_missed_catches_are_flagged_no_catch_and_nothing_else(tmp_path):
+    truth = write_pot_log(tmp_path / "a.log", "E", apex_com_m=parametric_apex_com_m(10, 4), seed=4, duration_s=90,
+                          damage=PotDamage(missed_catches=(3, 8)))
+    assert [j.jump_index for j in truth.jumps if not j.caught] == [3, 8]
+    result = _segment(parse_pot_log(truth.path), expected=10)
+    assert result.n_jumps == 10  # the second landing is not a jump of its own
+    assert {j.jump_index: j.flags for j in result.jumps if j.flags} == {3: ("no_catch",), 8: ("no_catch",)}
+    for k in (3, 8):
+        j, t = result.jumps[k - 1], truth.jumps[k - 1]
+        assert j.apex_m == pytest.approx(t.apex_com_m, abs=1e-3)  # the flight before the landing is intact
+
+
 def _edited(log, truth, k, fn):
     """The trace with jump k's flight (liftoff to catch) replaced by fn(tau, truth_jump), then held
     by the hand at the last value for half a second."""

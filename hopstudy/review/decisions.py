@@ -141,7 +141,7 @@ def _close(name: str, candidates: Iterable[str]) -> list[str]:
 
 
 def _unknown(name: str, by_experiment: dict[str, tuple[str, ...]], jump_ids: set[str]) -> str:
-    experiment, slash, index = name.partition("/")
+    experiment, slash, _index = name.partition("/")
     if slash and experiment in by_experiment:
         n = len(by_experiment[experiment])
         return f"{name} ({experiment} has jumps 1-{n})"
@@ -152,8 +152,11 @@ def _unknown(name: str, by_experiment: dict[str, tuple[str, ...]], jump_ids: set
 def resolve(state: pd.DataFrame, names: Iterable[str]) -> list[Target]:
     """Turn ids into targets: a jump id, or an experiment id for all its current jumps. Every id that
     is neither is refused, all of them in one message, each with the close ids it may have meant."""
-    by_experiment = state.groupby("experiment_id", sort=False)["jump_id"].agg(tuple).to_dict()
-    jump_ids = set(state.jump_id)
+    grouped: dict[str, list[str]] = {}
+    for jump_id, experiment_id in zip(state.jump_id.tolist(), state.experiment_id.tolist()):
+        grouped.setdefault(experiment_id, []).append(jump_id)
+    by_experiment = {e: tuple(ids) for e, ids in grouped.items()}
+    jump_ids = set(state.jump_id.tolist())
     targets, unknown = [], []
     for raw in names:
         name = raw.strip()
@@ -183,24 +186,12 @@ def decide_many(wh: Warehouse, decision: str, names: Iterable[str], by: str, rea
     names = list(names)
     if decision == "rejected" and reason is None:
         raise HopstudyError(f"{', '.join(names)}: a rejection needs a reason (--reason TEXT)")
-    state = jumps_sql.review_state(wh)
-    targets = resolve(state, names)
-    current = state.set_index("jump_id")
-    seen: set[str] = set()
-    rows, unchanged = [], 0
-    for target in targets:
-        for jump_id in target.jump_ids:
-            if jump_id in seen:
-                continue
-            seen.add(jump_id)
-            if decision == "reset" and current.at[jump_id, "decision"] == "pending":
-                unchanged += 1
-                continue
-            rows.append({"jump_id": jump_id, "signal_sha256": current.at[jump_id, "signal_sha256"],
-                         "decision": decision, "reason": reason, "decided_by": who, "method": method})
+    targets = resolve(jumps_sql.review_ids(wh), names)
     at = _now()
-    jumps_sql.insert_decisions(wh, rows, at)
-    return BulkDecision(decision, tuple(targets), len(rows), unchanged, who, at, reason)
+    written, unchanged = jumps_sql.decide_in_bulk(
+        wh, [t.name for t in targets if not t.is_experiment], [t.name for t in targets if t.is_experiment],
+        decision, reason, who, method, at)
+    return BulkDecision(decision, tuple(targets), written, unchanged, who, at, reason)
 
 
 def check_conflicts(accept: Iterable[str], reject: Iterable[str], reset: Iterable[str]) -> None:

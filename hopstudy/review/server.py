@@ -208,8 +208,7 @@ class ReviewServer(ThreadingHTTPServer):
     def decide_experiment(self, experiment_id: str, decision: str, reason: str | None) -> dict[str, Any]:
         """Accept or reject every current jump of one experiment (one transaction)."""
         with self.warehouse() as wh:
-            state = jumps_sql.review_state(wh)
-            if experiment_id not in set(state.experiment_id):
+            if experiment_id not in set(jumps_sql.review_ids(wh).experiment_id):
                 raise ApiError(HTTPStatus.NOT_FOUND, f"{experiment_id}: no such experiment in {wh.path}")
             made = decisions.decide_many(wh, decision, [experiment_id], by=self.reviewer, reason=reason,
                                          method=PAGE_METHOD)

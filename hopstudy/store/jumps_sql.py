@@ -173,14 +173,38 @@ def insert_decisions(wh: Warehouse, rows: list[dict], decided_at: datetime) -> i
     return len(rows)
 
 
-def review_state(wh: Warehouse) -> pd.DataFrame:
-    """Every current jump's id, experiment, index, signal hash, flags and decision in force (compact:
-    what resolving ids and bulk decisions need, without the measures)."""
+def review_ids(wh: Warehouse) -> pd.DataFrame:
+    """jump_id, experiment_id of every current jump (what naming jumps and experiments needs)."""
     _require_jumps(wh)
-    return wh.query_df(
-        "SELECT jump_id, experiment_id, jump_index, signal_sha256, auto_flags, decision FROM jumps"
-        " ORDER BY experiment_id, jump_index"
-    )
+    return wh.query_df("SELECT jump_id, experiment_id FROM jump_detections WHERE NOT stale"
+                       " ORDER BY experiment_id, jump_index")
+
+
+def decide_in_bulk(wh: Warehouse, jump_ids: list[str], experiment_ids: list[str], decision: str,
+                   reason: str | None, decided_by: str, method: str, decided_at: datetime) -> tuple[int, int]:
+    """Append one decision for every current jump named (by id, or all of an experiment's), on the
+    signal it has now, in one statement. A `reset` skips jumps already pending. Returns (written,
+    skipped as already pending)."""
+    names = pd.DataFrame({"name": list(jump_ids) + list(experiment_ids),
+                          "is_experiment": [False] * len(jump_ids) + [True] * len(experiment_ids)})
+    source = "jumps" if decision == "reset" else "jump_detections"
+    live = "" if decision == "reset" else " AND NOT d.stale"
+    with wh.transaction() as con, wh.registered("named_targets", names):
+        con.execute(
+            "CREATE OR REPLACE TEMP TABLE decided_targets AS"
+            f" SELECT DISTINCT d.jump_id, d.signal_sha256{', d.decision' if decision == 'reset' else ''}"
+            f" FROM {source} d WHERE (d.experiment_id IN (SELECT name FROM named_targets WHERE is_experiment)"
+            f" OR d.jump_id IN (SELECT name FROM named_targets WHERE NOT is_experiment)){live}")
+        skipped = 0
+        if decision == "reset":
+            skipped = con.execute("SELECT count(*) FROM decided_targets WHERE decision = 'pending'").fetchone()[0]
+            con.execute("DELETE FROM decided_targets WHERE decision = 'pending'")
+        written = con.execute(
+            "INSERT INTO review_decisions (jump_id, signal_sha256, decision, reason, decided_by, decided_at, method)"
+            " SELECT jump_id, signal_sha256, ?, ?, ?, ?, ? FROM decided_targets ORDER BY jump_id",
+            [decision, reason, decided_by, decided_at, method]).fetchone()[0]
+        con.execute("DROP TABLE decided_targets")
+    return int(written), int(skipped)
 
 
 def experiment_days(wh: Warehouse) -> dict[str, tuple[int | None, str | None]]:

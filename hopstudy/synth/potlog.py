@@ -35,7 +35,10 @@ _DEFAULT_STARTED = datetime(2021, 3, 2, 10, 15, 7, tzinfo=timezone(timedelta(hou
 @dataclass(frozen=True)
 class PotDamage:
     """Where the log is damaged. Drop and reboot times are on the physical clock (the log's own
-    time before any reboot); line damage is placed at random outside every jump window."""
+    time before any reboot); line damage is placed at random outside every jump window, except one
+    non-numeric line inside the window of each jump in `damaged_in_jumps`. `missed_catches` are
+    jumps nobody catches (they land on the bed again); `releases_off_mark_m` holds (jump, metres)
+    pairs: that jump is released that far above (+) or below (-) the usual hold just past the mark."""
 
     drops_in_jumps: tuple[int, ...] = ()
     drops_outside: int = 0
@@ -52,6 +55,8 @@ class PotDamage:
     seq_wrap_at_s: float | None = None
     t_ms_start: int = 0
     missed_catches: tuple[int, ...] = ()
+    damaged_in_jumps: tuple[int, ...] = ()
+    releases_off_mark_m: tuple[tuple[int, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -77,6 +82,7 @@ class JumpTruth:
     drop_in_window: bool
     damage_in_window: bool
     caught: bool = True
+    apex_reached: bool = True
 
 
 @dataclass(frozen=True)
@@ -158,7 +164,8 @@ class _Plan:
 
 
 def _plan(apex_com_m: np.ndarray, duration_s: float, com_offset_m: float, start_mark_m: float,
-          rng: np.random.Generator, wobble, catch_after_apex_s=None, missed_catches=()) -> _Plan:
+          rng: np.random.Generator, wobble, catch_after_apex_s=None, missed_catches=(),
+          releases_off_mark_m=()) -> _Plan:
     n = len(apex_com_m)
     period = duration_s / n
     if period < 8.5:
@@ -166,6 +173,10 @@ def _plan(apex_com_m: np.ndarray, duration_s: float, com_offset_m: float, start_
     g = G_M_PER_S2
     clamp = start_mark_m + rng.uniform(0.04, 0.06, n + 1)
     hold = start_mark_m - rng.uniform(0.001, 0.005, n)
+    for k, offset_m in releases_off_mark_m:
+        if not 1 <= k <= n:
+            raise HopstudyError(f"potlog: releases_off_mark_m names jump {k}, log has {n}")
+        hold[k - 1] += offset_m
     bed_top = start_mark_m - 0.05 + rng.uniform(-0.003, 0.003, n)
     t_low = rng.uniform(1.5, 2.5, n)
     t_hold = rng.uniform(0.3, 1.0, n)
@@ -186,8 +197,9 @@ def _plan(apex_com_m: np.ndarray, duration_s: float, com_offset_m: float, start_
     t_after_apex = rng.uniform(0.35, 0.75, n) * t_up
     if catch_after_apex_s is not None:
         t_after_apex = np.asarray(catch_after_apex_s, dtype=float).copy()
-        if t_after_apex.shape != (n,) or np.any(t_after_apex <= 0):
-            raise HopstudyError(f"potlog: catch_after_apex_s needs {n} positive times")
+        if t_after_apex.shape != (n,) or np.any(t_after_apex <= -0.8 * t_up) or np.any(t_after_apex == 0):
+            raise HopstudyError(f"potlog: catch_after_apex_s needs {n} non-zero times, each after the first"
+                                " fifth of the rise (negative: caught before the apex)")
         if np.any(apex_top - 0.5 * g * t_after_apex**2 <= bed_top):
             raise HopstudyError("potlog: a catch after the robot is back on the bed is a missed catch"
                                 " (use PotDamage.missed_catches)")
@@ -337,7 +349,8 @@ def write_pot_log(
     """Write one experiment's pot log to `path` (one jump per entry of `apex_com_m`); return its truth.
 
     `catch_after_apex_s` fixes each jump's time from the apex to the catch (by default 35-75 % of
-    its rise time); `damage.missed_catches` lets jumps fall back onto the bed uncaught."""
+    its rise time; negative: caught that long before the apex, which it never reaches);
+    `damage.missed_catches` lets jumps fall back onto the bed uncaught."""
     rng = np.random.default_rng(seed)
     apex = np.asarray(apex_com_m, dtype=float)
     n_jumps = apex.size
@@ -345,7 +358,7 @@ def write_pot_log(
         raise HopstudyError("potlog: at least one jump is needed")
     wobble = _hand_wobble(rng)
     plan = _plan(apex, duration_s, com_offset_m, start_mark_m, rng, wobble, catch_after_apex_s,
-                 damage.missed_catches)
+                 damage.missed_catches, damage.releases_off_mark_m)
     n_board = round(duration_s * rate_hz)
     t_phys = np.arange(n_board) / rate_hz
     top, mode = _top_height(t_phys, plan, wobble)
@@ -442,6 +455,19 @@ def write_pot_log(
         chosen = chosen[np.r_[True, np.diff(chosen) >= 3]]
     kinds = rng.permutation(["merged"] * damage.merged_lines + ["non_ascii"] * damage.non_ascii_lines
                             + ["non_numeric"] * damage.non_numeric_lines)[: chosen.size]
+    if damage.damaged_in_jumps:
+        inside = []
+        for k in damage.damaged_in_jumps:
+            if not 1 <= k <= n_jumps:
+                raise HopstudyError(f"potlog: damaged_in_jumps names jump {k}, log has {n_jumps}")
+            a, b = windows[k - 1]
+            window_rows = np.flatnonzero((t_phys[rows] > a + 0.01) & (t_phys[rows] < b - 0.01))
+            inside.append(int(rng.choice(window_rows)))
+        keep_out = ~np.isin(chosen, np.concatenate([np.asarray(inside) + d for d in (-2, -1, 0, 1, 2)]))
+        pairs = sorted([(int(r), str(kd)) for r, kd in zip(chosen[keep_out], list(kinds[keep_out]))]
+                       + [(r, "non_numeric") for r in inside])
+        chosen = np.array([r for r, _ in pairs], dtype=np.int64)
+        kinds = np.array([kd for _, kd in pairs], dtype=object)
 
     def row_text(r: int) -> str:
         return body[offsets[r]: offsets[r + 1]].decode("ascii").rstrip("\n")
@@ -525,6 +551,7 @@ def write_pot_log(
             drop_in_window=any(d.jump_index == k + 1 for d in drops),
             damage_in_window=bool(np.any((bad_phys >= b[_FALL]) & (bad_phys <= b[_CATCH]))),
             caught=not plan.missed[k],
+            apex_reached=bool(plan.bounds[k, _CATCH] - plan.bounds[k, _FLIGHT] > t_up),
         ))
     return PotTruth(
         path=Path(path),
