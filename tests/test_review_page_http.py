@@ -17,6 +17,7 @@ from test_review_page_support import (
     FLAGGED_JUMP_INDEX,
     REVIEWER,
     build_review_warehouse,
+    copy_review_warehouse,
     decision_of,
     decisions_by_state,
     query,
@@ -240,3 +241,29 @@ def test_review_command_serves_the_page_on_loopback(review_wh):
         finally:
             proc.kill()
             proc.wait()
+
+
+def test_whole_experiment_decision_needs_the_same_checks_and_writes_one_transaction(review_wh, tmp_path):
+    own = copy_review_warehouse(review_wh, tmp_path)
+    exp = own.jump_ids[0].split("/")[0]
+    body = json.dumps({"experiment_id": exp, "decision": "rejected", "reason": "rail not vertical"}).encode()
+    with running_server(own.path) as srv:
+        for headers in (good_headers(srv, **{TOKEN_HEADER: "wrong"}), good_headers(srv, Origin="http://evil.example")):
+            status, _, _ = request(srv, "POST", "/api/experiment-decision", body, headers)
+            assert status == 403
+        assert decisions_by_state(own.path) == {"pending": len(own.jump_ids)}
+        status, _, answer = request(srv, "POST", "/api/experiment-decision",
+                                    json.dumps({"experiment_id": exp, "decision": "rejected"}).encode(), good_headers(srv))
+        assert status == 400 and "reason" in json.loads(answer)["error"]
+        status, _, answer = request(srv, "POST", "/api/experiment-decision",
+                                    json.dumps({"experiment_id": "D9-E9", "decision": "accepted"}).encode(),
+                                    good_headers(srv))
+        assert status == 404
+        status, _, answer = request(srv, "POST", "/api/experiment-decision", body, good_headers(srv))
+        assert status == 200, answer
+        result = json.loads(answer)
+        assert result["n_decided"] == len(own.jump_ids) and result["progress"]["rejected"] == len(own.jump_ids)
+        assert {r["decision"] for r in result["jumps"]} == {"rejected"}
+    assert query(own.path, "SELECT decision, reason, decided_by, method, count(DISTINCT decided_at), count(*)"
+                           " FROM review_decisions GROUP BY ALL") == [
+        ("rejected", "rail not vertical", REVIEWER, "page", 1, len(own.jump_ids))]

@@ -212,15 +212,16 @@ def review_queue(wh: Warehouse, *, pending: bool = False, decided: bool = False,
     decision), one experiment (an unknown id is refused, with the close ids)."""
     if pending and decided:
         raise HopstudyError("a jump is either pending or decided: choose one of --pending, --decided")
-    frame = jumps_sql.jumps_frame(wh)
-    frame.insert(0, "position", np.arange(1, len(frame) + 1))
-    if experiment is not None:
-        known = set(frame.experiment_id)
-        if experiment not in known:
-            near = _close(experiment, known)
+    if experiment is None:
+        frame = jumps_sql.jumps_frame(wh)
+        frame.insert(0, "position", np.arange(1, len(frame) + 1))
+    else:
+        frame = jumps_sql.jumps_frame(wh, experiment)
+        if frame.empty:
+            near = _close(experiment, set(jumps_sql.review_ids(wh).experiment_id.tolist()))
             raise HopstudyError(f"{experiment}: no such experiment among the jumps"
                                 + (f" (did you mean {' or '.join(near)}?)" if near else ""))
-        frame = frame[frame.experiment_id == experiment]
+        frame.insert(0, "position", np.arange(1, len(frame) + 1))
     if pending:
         frame = frame[frame.decision == "pending"]
     if decided:
@@ -246,10 +247,9 @@ def experiment_days(wh: Warehouse, experiment_ids: Iterable[str]) -> dict[str, d
 
 def review_progress(wh: Warehouse) -> dict[str, int]:
     """How many current jumps are pending, accepted and rejected."""
-    frame = jumps_sql.jumps_frame(wh)
-    counts = frame.decision.value_counts()
-    out = {k: int(counts.get(k, 0)) for k in ("pending", "accepted", "rejected")}
-    out["total"] = len(frame)
+    counts = jumps_sql.decision_counts(wh)
+    out = {k: counts.get(k, 0) for k in ("pending", "accepted", "rejected")}
+    out["total"] = sum(counts.values())
     return out
 
 

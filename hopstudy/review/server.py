@@ -126,6 +126,25 @@ def to_json_value(value: Any) -> Any:
     return str(value)
 
 
+def records(frame: pd.DataFrame) -> list[dict[str, Any]]:
+    """A frame's rows as plain JSON values, column by column (a study's 7,500-jump queue in tens of
+    milliseconds; `to_json_value` row by row takes seconds)."""
+    columns: dict[str, list] = {}
+    for name in frame.columns:
+        col = frame[name]
+        if pd.api.types.is_datetime64_any_dtype(col.dtype):
+            values = [None if pd.isna(x) else x.isoformat() for x in col]
+        elif pd.api.types.is_float_dtype(col.dtype):
+            values = [x if math.isfinite(x) else None for x in col.to_numpy(dtype=float).tolist()]
+        elif pd.api.types.is_integer_dtype(col.dtype) and not col.isna().any():
+            values = col.astype("int64").tolist()
+        else:
+            values = [x if isinstance(x, str) else to_json_value(x) for x in col.tolist()]
+        columns[str(name)] = values
+    names = list(columns)
+    return [dict(zip(names, row)) for row in zip(*columns.values())]
+
+
 def _progress(queue: pd.DataFrame) -> dict[str, int]:
     decision = queue["decision"].fillna("pending") if "decision" in queue else pd.Series([], dtype=object)
     accepted = int((decision == "accepted").sum())
@@ -177,7 +196,7 @@ class ReviewServer(ThreadingHTTPServer):
         return {
             "reviewer": self.reviewer,
             "progress": _progress(frame),
-            "jumps": to_json_value(frame[keep]),
+            "jumps": records(frame[keep]),
             "experiments": to_json_value(days),
         }
 
@@ -217,7 +236,7 @@ class ReviewServer(ThreadingHTTPServer):
         progress["decided"] = progress["accepted"] + progress["rejected"]
         keep = [c for c in _QUEUE_COLUMNS if c in frame.columns]
         return {"ok": True, "experiment_id": experiment_id, "n_decided": made.n_written,
-                "jumps": to_json_value(frame[keep]), "progress": progress}
+                "jumps": records(frame[keep]), "progress": progress}
 
     def warehouse(self) -> _ShortWarehouse:
         return _ShortWarehouse(self)

@@ -140,12 +140,20 @@ def _require_jumps(wh: Warehouse) -> None:
         raise HopstudyError(f"{wh.path}: no jumps in this warehouse yet (run `hopstudy jumps`)")
 
 
-def jumps_frame(wh: Warehouse) -> pd.DataFrame:
-    """The `jumps` view, pending jumps first, then the decided ones, each in experiment/jump order."""
+def jumps_frame(wh: Warehouse, experiment_id: str | None = None) -> pd.DataFrame:
+    """The `jumps` view (or one experiment's rows of it), pending jumps first, then the decided
+    ones, each in experiment/jump order."""
     _require_jumps(wh)
+    where, params = ("WHERE experiment_id = ?", [experiment_id]) if experiment_id is not None else ("", [])
     return wh.query_df(
-        "SELECT * FROM jumps ORDER BY decision <> 'pending', experiment_id, jump_index"
+        f"SELECT * FROM jumps {where} ORDER BY decision <> 'pending', experiment_id, jump_index", params
     )
+
+
+def decision_counts(wh: Warehouse) -> dict[str, int]:
+    """How many current jumps each decision in force has ('pending', 'accepted', 'rejected')."""
+    _require_jumps(wh)
+    return {d: int(n) for d, n in wh.con.execute("SELECT decision, count(*) FROM jumps GROUP BY decision").fetchall()}
 
 
 def jump_row(wh: Warehouse, jump_id: str) -> dict | None:
