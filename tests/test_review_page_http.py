@@ -244,14 +244,16 @@ def test_review_command_serves_the_page_on_loopback(review_wh):
 
 
 def test_whole_experiment_decision_needs_the_same_checks_and_writes_one_transaction(review_wh, tmp_path):
-    own = copy_review_warehouse(review_wh, tmp_path)
+    own = copy_review_warehouse(review_wh, tmp_path)  # the module's warehouse may hold decisions by now
     exp = own.jump_ids[0].split("/")[0]
+    before = decisions_by_state(own.path)
+    last_id = query(own.path, "SELECT coalesce(max(decision_id), 0) FROM review_decisions")[0][0]
     body = json.dumps({"experiment_id": exp, "decision": "rejected", "reason": "rail not vertical"}).encode()
     with running_server(own.path) as srv:
         for headers in (good_headers(srv, **{TOKEN_HEADER: "wrong"}), good_headers(srv, Origin="http://evil.example")):
             status, _, _ = request(srv, "POST", "/api/experiment-decision", body, headers)
             assert status == 403
-        assert decisions_by_state(own.path) == {"pending": len(own.jump_ids)}
+        assert decisions_by_state(own.path) == before
         status, _, answer = request(srv, "POST", "/api/experiment-decision",
                                     json.dumps({"experiment_id": exp, "decision": "rejected"}).encode(), good_headers(srv))
         assert status == 400 and "reason" in json.loads(answer)["error"]
@@ -264,6 +266,7 @@ def test_whole_experiment_decision_needs_the_same_checks_and_writes_one_transact
         result = json.loads(answer)
         assert result["n_decided"] == len(own.jump_ids) and result["progress"]["rejected"] == len(own.jump_ids)
         assert {r["decision"] for r in result["jumps"]} == {"rejected"}
+    assert decisions_by_state(own.path) == {"rejected": len(own.jump_ids)}
     assert query(own.path, "SELECT decision, reason, decided_by, method, count(DISTINCT decided_at), count(*)"
-                           " FROM review_decisions GROUP BY ALL") == [
+                           " FROM review_decisions WHERE decision_id > ? GROUP BY ALL", [last_id]) == [
         ("rejected", "rail not vertical", REVIEWER, "page", 1, len(own.jump_ids))]
