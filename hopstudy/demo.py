@@ -120,11 +120,14 @@ def _usable(path: Path, what: str) -> Path:
 
 def _prepare(workdir: Path, warehouse: Path | None, seed: int) -> tuple[Path, Path]:
     """Clear the demo's previous output (its raw folder and its own warehouse) and return both paths."""
+    from hopstudy.pipeline import check_not_in_raw
+
     raw_dir = workdir / "raw" / "demo" / str(seed)
     wh_path = Path(warehouse) if warehouse is not None else workdir / "warehouse" / f"demo-{seed}.duckdb"
     if not wh_path.is_absolute():
         wh_path = workdir / wh_path
     _usable(wh_path, "warehouse")
+    check_not_in_raw(wh_path)
     marker = raw_dir / MARKER
     owned = None
     if marker.is_file():
@@ -319,7 +322,7 @@ def run_demo(workdir: str | Path = ".", warehouse: str | Path | None = None, see
         protocol = protocol.model_copy(update={"schedule": schedule})
     raw_dir, wh_path = _prepare(work, Path(warehouse) if warehouse is not None else None, seed)
 
-    with open_warehouse(wh_path) as wh:
+    with open_warehouse(wh_path, create=True) as wh:
         with steps.step("plan", f"Plan {shape.days} days x {shape.per_day} experiments (seed {seed})") as note:
             planned = plan_study(wh, protocol, shape.days, shape.per_day, "auto", seed,
                                  out_dir=work / "reports" / "run-sheets" / f"demo-{seed}", source_path=protocol_path)

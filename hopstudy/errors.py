@@ -11,6 +11,10 @@ class WarehouseBusy(HopstudyError):
     """Another hopstudy process holds the warehouse."""
 
 
+class NoWarehouse(HopstudyError):
+    """No warehouse where the command looked (only `plan`, `demo` and `import` make one)."""
+
+
 class WarehouseWriteError(HopstudyError):
     """A write to the warehouse failed (disk full, I/O error, a value the table refuses); nothing was written."""
 

@@ -344,15 +344,22 @@ def parse_protocol(text: str, source: str = "<protocol>") -> Protocol:
     try:
         return Protocol.model_validate(data)
     except ValidationError as exc:
-        first = exc.errors()[0]
-        where = _field_path(first["loc"])
-        msg = first["msg"].removeprefix("Value error, ")
-        if first["type"] == "extra_forbidden":
+        raise HopstudyError("\n".join(_field_errors(exc, source))) from exc
+
+
+def _field_errors(exc: ValidationError, source: str) -> list[str]:
+    """Every invalid field, one line each naming the file and the field (a lab fixes them all in one go)."""
+    lines = []
+    for error in exc.errors():
+        msg = " ".join(error["msg"].removeprefix("Value error, ").split())
+        if error["type"] == "extra_forbidden":
             msg = "unknown field"
-        elif first["type"] == "missing":
+        elif error["type"] == "missing":
             msg = "required field is missing"
-        more = f" (and {exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
-        raise HopstudyError(f"{source}: field {where}: {msg}{more}") from exc
+        line = f"{source}: field {_field_path(error['loc'])}: {msg}"
+        if line not in lines:
+            lines.append(line)
+    return lines
 
 
 def load_protocol(path: str | Path) -> Protocol:

@@ -38,7 +38,8 @@ WarehouseOpt = Annotated[
     Path | None,
     typer.Option(
         "--warehouse",
-        help="DuckDB warehouse file (default: $HOPSTUDY_WAREHOUSE or warehouse/hopstudy.duckdb).",
+        help="DuckDB warehouse file (default: $HOPSTUDY_WAREHOUSE, else the nearest warehouse/hopstudy.duckdb in"
+        " this folder or one above it).",
         show_default=False,
     ),
 ]
@@ -63,7 +64,8 @@ def main(argv: list[str] | None = None) -> None:
     except HopstudyError as exc:
         if debug_enabled():
             raise
-        err.print(f"error: {exc}", markup=False)
+        for line in str(exc).splitlines() or [type(exc).__name__]:
+            err.print(f"error: {line}", markup=False)
         sys.exit(1)
     except Exception as exc:  # one line unless --debug: the CLI's error contract
         if debug_enabled():
@@ -72,9 +74,16 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(2)
 
 
-def with_warehouse(path: Path | None, fn: Callable[..., T], read_only: bool = False) -> T:
-    """Open the warehouse (the pipeline's one opener), run the stage `fn(wh)` on it, close it."""
+def with_warehouse(path: Path | None, fn: Callable[..., T], read_only: bool = False, create: bool = False) -> T:
+    """Open the warehouse the pipeline finds (made only with `create`: `plan`), say on stderr which file
+    it is, run the stage `fn(wh)` on it, close it."""
     from hopstudy.pipeline import open_warehouse
 
-    with open_warehouse(path, read_only=read_only) as wh:
+    with open_warehouse(path, read_only=read_only, create=create) as wh:
+        say_warehouse(wh.path)
         return fn(wh)
+
+
+def say_warehouse(path: Path) -> None:
+    """The one line every command gives about the warehouse it used (stderr: stdout stays the result)."""
+    err.print(f"warehouse: {path}", markup=False)

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from hopstudy.cli.common import WarehouseOpt, app, out
+from hopstudy.cli.common import WarehouseOpt, app, out, say_warehouse
 
 
 @app.command("import")
@@ -20,8 +20,12 @@ def import_cmd(
 
     Example: hopstudy import exports/2021-03 --warehouse warehouse/copy.duckdb
     """
+    from hopstudy.pipeline import check_not_in_raw
     from hopstudy.store import default_warehouse_path
     from hopstudy.store.transfer import import_warehouse
 
-    rep = import_warehouse(warehouse or default_warehouse_path(), directory)
+    target = warehouse or default_warehouse_path()
+    check_not_in_raw(target)
+    say_warehouse(target)
+    rep = import_warehouse(target, directory)
     out.print(f"imported {len(rep.tables)} tables ({sum(rep.tables.values())} rows) from {rep.directory}")

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from hopstudy.cli.common import WarehouseOpt, app, out, with_warehouse
+from hopstudy.errors import HopstudyError
 
 
 @app.command()
@@ -30,8 +32,12 @@ def jumps(
 
     proto = load_protocol(protocol) if protocol is not None else None
     report = with_warehouse(warehouse, lambda wh: segment_all(wh, proto, everything=everything))
+    if not report.n_logs:
+        raise HopstudyError("nothing to segment: no pot log is ingested yet; ingest the day's sheets (they name"
+                            " their pot logs) or the logs themselves first (hopstudy ingest raw/DAY/sheet.csv ...)")
     segmented = report.n_logs - report.n_kept
-    speed = f", {report.samples_per_s / 1e6:.1f} M samples/s" if segmented else ""
+    rate = report.samples_per_s
+    speed = f", {rate / 1e6:.1f} M samples/s" if segmented and math.isfinite(rate) else ""
     out.print(f"{report.n_logs} pot logs ({segmented} segmented{speed}; {report.n_kept} unchanged since their last"
               f" segmentation): {report.n_jumps} jumps, {report.n_flagged} flagged;"
               f" {report.n_stale_marked} older detections marked stale")

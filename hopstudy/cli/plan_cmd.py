@@ -54,7 +54,7 @@ def plan(
     proto = load_protocol(protocol)
     result = with_warehouse(warehouse, lambda wh: plan_study(
         wh, proto, days, per_day, order, seed, per_condition, out_dir, replan_from, from_day, protocol,
-        start=first, weekends=weekends))
+        start=first, weekends=weekends), create=True)
     out.print(f"plan {result.plan.plan_id}: {len(result.plan.slots)} experiments over {result.plan.days} days"
               f" ({'stored' if result.stored else 'already stored'} in {result.warehouse_path})")
     out.print(f"run sheet: {result.html_path}")

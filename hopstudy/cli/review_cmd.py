@@ -176,10 +176,10 @@ def review(
     elif accept_unflagged:
         r = with_warehouse(warehouse, lambda wh: decisions.accept_unflagged(wh, who))
         out.print(f"{r.n_accepted} unflagged pending jumps accepted by {r.decided_by}"
-                  f" at {r.decided_at:%Y-%m-%d %H:%M:%S} UTC")
+                  f" at {r.decided_at:%Y-%m-%d %H:%M:%S} UTC" if r.n_accepted else "no unflagged jump is pending: none accepted")
     else:
         from hopstudy.review import server
-        from hopstudy.store.db import default_warehouse_path
+        from hopstudy.pipeline import locate_warehouse
 
-        path = warehouse if warehouse is not None else default_warehouse_path()
+        path = locate_warehouse(warehouse)
         server.serve(path, port, not no_browser, reviewer=who)

@@ -11,7 +11,7 @@ from typing import Annotated
 
 import typer
 
-from hopstudy.cli.common import WarehouseOpt, app, err
+from hopstudy.cli.common import WarehouseOpt, app, err, say_warehouse
 
 # `hopstudy sql` limits: enough for any table an analyst reads on screen or pipes to a script, small enough
 # that a runaway query stops long before it takes the machine.
@@ -38,11 +38,14 @@ def sql(
     Example: hopstudy sql "SELECT code, count(*) FROM plan_slots JOIN conditions USING (condition_id) GROUP BY 1"
     """
     from hopstudy.errors import HopstudyError
+    from hopstudy.pipeline import locate_warehouse
     from hopstudy.store.query import read_only_query
 
     if fmt not in ("table", "csv", "json"):
         raise HopstudyError(f"sql: --format must be table, csv or json, not {fmt!r}")
-    res = read_only_query(warehouse, query, row_limit=limit, timeout_s=timeout_s, memory_limit=memory_limit)
+    path = locate_warehouse(warehouse)
+    say_warehouse(path)
+    res = read_only_query(path, query, row_limit=limit, timeout_s=timeout_s, memory_limit=memory_limit)
     if res.cut_at is not None:
         err.print(f"sql: rows cut at {res.cut_at} (--limit); the query has more", markup=False)
     if fmt == "csv":

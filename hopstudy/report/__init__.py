@@ -54,7 +54,8 @@ def render_html(ctx: dict) -> str:
     return _environment().get_template("report.html.j2").render(css=css, **ctx)
 
 
-def _parse_formats(formats: Sequence[str] | str) -> tuple[str, ...]:
+def parse_formats(formats: Sequence[str] | str) -> tuple[str, ...]:
+    """The report formats asked for (html, pdf), refused with one line when unknown or none."""
     if isinstance(formats, str):
         formats = [f for f in formats.split(",")]
     chosen = tuple(dict.fromkeys(f.strip().lower() for f in formats if f.strip()))
@@ -84,7 +85,7 @@ def build_report(wh, formats: Sequence[str] | str = ("html", "pdf"), out_dir: st
                  stem: str | None = None, now: datetime | None = None) -> ReportPaths:
     """Collect the study from `wh` and write `<stem>.html` and/or `<stem>.pdf` into `out_dir`
     (stem default: `report-<study name>`). Returns the paths, the section headings and timings."""
-    chosen = _parse_formats(formats)
+    chosen = parse_formats(formats)
     t0 = time.perf_counter()
     now = now or datetime.now(UTC)
     ctx = collect(wh, now=now)
@@ -110,4 +111,4 @@ def build_report(wh, formats: Sequence[str] | str = ("html", "pdf"), out_dir: st
                        html_s=t1 - t0, pdf_s=t2 - t1, caveats=tuple(ctx["caveats"]))
 
 
-__all__ = ["ReportPaths", "build_report", "render_html", "write_pdf"]
+__all__ = ["ReportPaths", "build_report", "parse_formats", "render_html", "write_pdf"]

@@ -29,9 +29,25 @@ _MIGRATION_NAME = re.compile(r"^(\d{4})_([a-z0-9_]+)\.sql$")
 
 
 def default_warehouse_path() -> Path:
-    """`HOPSTUDY_WAREHOUSE` if set, else `warehouse/hopstudy.duckdb` under the working directory."""
+    """`HOPSTUDY_WAREHOUSE` if set; else the nearest `warehouse/hopstudy.duckdb` in the working directory
+    or one of its parents (as git finds .git, so a command run inside `raw/2025-06-02` finds the study's
+    warehouse); else `warehouse/hopstudy.duckdb` under the working directory, where `plan` makes one."""
     env = os.environ.get("HOPSTUDY_WAREHOUSE")
-    return Path(env) if env else DEFAULT_PATH
+    if env:
+        return Path(env)
+    found = nearest_warehouse()
+    return found if found is not None else DEFAULT_PATH
+
+
+def nearest_warehouse(start: Path | None = None) -> Path | None:
+    """`warehouse/hopstudy.duckdb` in `start` (default: the working directory) or its nearest parent
+    holding one: relative when it is in the working directory itself, else absolute; None when none has."""
+    here = Path.cwd() if start is None else Path(start).absolute()
+    for folder in (here, *here.parents):
+        candidate = folder / DEFAULT_PATH
+        if candidate.is_file():
+            return DEFAULT_PATH if start is None and folder == here else candidate
+    return None
 
 
 @dataclass(frozen=True)
@@ -80,7 +96,7 @@ class Warehouse:
         target = Path(path) if path is not None else default_warehouse_path()
         if str(target) != ":memory:":
             if read_only and not target.exists():
-                raise HopstudyError(f"{target}: no warehouse here yet (run `hopstudy plan` or `ingest` first)")
+                raise HopstudyError(f"{target}: no warehouse here yet (run `hopstudy plan` first)")
             target.parent.mkdir(parents=True, exist_ok=True)
         deadline = time.monotonic() + wait_s
         while True:
