@@ -1,6 +1,9 @@
-"""User-facing errors: one line naming the file, line and reason."""
+"""User-facing errors: one line each, naming the file, line and reason."""
 
 from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 
 class HopstudyError(Exception):
@@ -29,3 +32,34 @@ def first_line(exc: BaseException) -> str:
     """An exception's message cut to its first line (its type's name when the message is empty)."""
     lines = str(exc).strip().splitlines()
     return lines[0] if lines else type(exc).__name__
+
+
+class RowErrors:
+    """The errors of one file's rows, gathered so that every bad row is reported at once (one line each,
+    naming its line, in line order) and nothing of the file is used; `limit` keeps a damaged file's list
+    readable."""
+
+    def __init__(self, limit: int = 50):
+        self.lines: list[tuple[int, str]] = []
+        self.limit = limit
+
+    @contextmanager
+    def row(self, line: int = 0) -> Iterator[None]:
+        """Run the checks of the row on `line`; a HopstudyError is kept and the caller goes on."""
+        try:
+            yield
+        except HopstudyError as exc:
+            self.lines.extend((line, text) for text in str(exc).splitlines() or [type(exc).__name__])
+
+    def __bool__(self) -> bool:
+        return bool(self.lines)
+
+    def check(self) -> None:
+        """Raise every kept error together, if there is one."""
+        if not self.lines:
+            return
+        ordered = [text for _, text in sorted(self.lines, key=lambda kept: kept[0])]
+        shown = ordered[: self.limit]
+        if len(ordered) > self.limit:
+            shown.append(f"... and {len(ordered) - self.limit} more errors in the rows after these")
+        raise HopstudyError("\n".join(shown))

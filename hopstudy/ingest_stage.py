@@ -7,8 +7,10 @@ are a new version, and what derived from the old version is marked stale (never 
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import os
+import re
 import stat
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,7 +19,7 @@ import pandas as pd
 
 from hopstudy import userfiles
 from hopstudy.energy import fit_passive
-from hopstudy.errors import HopstudyError, WarehouseWriteError
+from hopstudy.errors import HopstudyError, RowErrors, WarehouseWriteError
 from hopstudy.ingest import fields
 from hopstudy.ingest.detect import check_kind, detect_kind
 from hopstudy.ingest.icharger import ChargeLog, read_icharger
@@ -67,9 +69,17 @@ class FlaggedCharge:
 
 
 @dataclass(frozen=True)
+class Refusal:
+    """A file an ingest refused, nothing of it stored, with every reason (one line each)."""
+
+    path: str
+    reasons: tuple[str, ...]
+
+
+@dataclass(frozen=True)
 class IngestReport:
     """Files ingested / unchanged / new versions, damage per file, plan deviations (missing, unplanned,
-    repeated: planned experiments run more than once), warnings, flagged charges."""
+    repeated: planned experiments run more than once), warnings, flagged charges, refused files."""
 
     files: tuple[FileResult, ...]
     missing_planned: tuple[str, ...]
@@ -78,6 +88,7 @@ class IngestReport:
     repeated_runs: tuple[str, ...] = field(default=())
     changes: tuple[str, ...] = field(default=())
     flagged_charges: tuple[FlaggedCharge, ...] = field(default=())
+    refused: tuple[Refusal, ...] = field(default=())
 
     def _paths(self, outcome: str) -> tuple[str, ...]:
         return tuple(f.path for f in self.files if f.outcome == outcome)
@@ -404,29 +415,81 @@ def _close(a: float | None, b: float | None) -> bool:
     return abs(float(a) - float(b)) <= 1e-9 * max(1.0, abs(float(a)))
 
 
-def _contradiction(row: pd.Series, slot: pd.Series) -> str | None:
-    for col in ("code", "controller"):
-        value = row[f"sheet_{col}"]
-        if _given(value) and str(value) != str(slot[col]):
-            return f"{col} {value} contradicts the plan ({slot[col]})"
+UNPLANNED_ADVICE = "if the run really differed from the plan, mark it with notes starting 'unplanned:'"
+
+
+def _plan_fields(row: pd.Series, by_id: dict[str, pd.Series], conditions: dict[str, str], where: str) -> dict:
+    """The plan's slot and condition of a sheet row, or for an unplanned run the condition its code names.
+    A typed id or code that is not in the plan or protocol is refused with its close matches (`did you
+    mean`), not with the unplanned advice meant for real deviations."""
+    exp = row["experiment_id"]
+    slot = by_id.get(exp)
+    if slot is None and not row["unplanned"]:
+        close = suggest(exp, list(by_id))
+        if close and _same_numbers(exp, close[0]):
+            raise HopstudyError(f"{where}: experiment {exp} is not in the plan; did you mean {close[0]}?")
+        hint = f"did you mean {' or '.join(close)}? " if close else ""
+        raise HopstudyError(f"{where}: experiment {exp} is not in the plan; {hint}if it is a run the plan does"
+                            " not have, mark it with notes starting 'unplanned:'")
+    clash = _contradiction(row, slot, conditions) if slot is not None else None
+    if clash and not row["unplanned"]:
+        raise HopstudyError(f"{where}: {exp}: {clash}")
+    if slot is not None and not clash:
+        return {"plan_id": slot["plan_id"], "day": int(slot["day"]), "slot": int(slot["slot"]),
+                "condition_id": slot["condition_id"]}
+    code = row["sheet_code"]
+    if not _given(code):
+        raise HopstudyError(f"{where}: {exp}: an unplanned run must name its condition in the code column"
+                            f" (the protocol's: {', '.join(conditions)})")
+    if code not in conditions:
+        raise HopstudyError(f"{where}: {exp}: {_unknown_code(code, conditions)}")
+    return {"condition_id": conditions[code]}
+
+
+def _unknown_code(code: str, conditions: dict[str, str], planned: str | None = None) -> str:
+    close = suggest(code, list(conditions))
+    if planned in close:
+        close = [planned] + [c for c in close if c != planned]
+    if close:
+        return f"code {code} is not a condition of the protocol; did you mean {' or '.join(close)}?"
+    return f"code {code} is not a condition of the protocol (its codes: {', '.join(conditions)})"
+
+
+def _numbers_key(text: str) -> str:
+    """Text with each run of digits written without leading zeros, upper case (D03-E6 and d3-e06 agree)."""
+    return re.sub(r"[0-9]+", lambda m: m.group().lstrip("0") or "0", text).upper()
+
+
+def _same_numbers(a: str, b: str) -> bool:
+    return _numbers_key(a) == _numbers_key(b)
+
+
+def suggest(typed: str, choices: list[str]) -> list[str]:
+    """Close matches of a typed experiment id or condition code: those equal to it but for leading zeros
+    and case (D03-E6 -> D03-E06), else difflib's closest (at most 3)."""
+    same = [c for c in choices if _same_numbers(typed, c)]
+    return same or difflib.get_close_matches(typed, choices, n=3, cutoff=0.75)
+
+
+def _contradiction(row: pd.Series, slot: pd.Series, conditions: dict[str, str]) -> str | None:
+    """How the sheet's condition columns contradict the plan's slot, with what to do about it."""
+    code = row["sheet_code"]
+    if _given(code) and str(code) != str(slot["code"]):
+        if code not in conditions:
+            return _unknown_code(str(code), conditions, str(slot["code"]))
+        return f"code {code} contradicts the plan ({slot['code']}); {UNPLANNED_ADVICE}"
+    value = row["sheet_controller"]
+    if _given(value) and str(value) != str(slot["controller"]):
+        return f"controller {value} contradicts the plan ({slot['controller']}); {UNPLANNED_ADVICE}"
     for col in ("foot_radius_m", "extension_gain", "ad_gain"):
         value = row[f"sheet_{col}"]
         if not _given(value):
             if col == "ad_gain" and _given(row["sheet_controller"]) and _given(slot[col]):
-                return f"ad_gain is blank but the plan has {slot[col]:g}"
+                return f"ad_gain is blank but the plan has {slot[col]:g}; {UNPLANNED_ADVICE}"
             continue
         if not _close(value, slot[col]):
-            return f"{col} {value:g} contradicts the plan ({slot[col]})"
+            return f"{col} {value:g} contradicts the plan ({slot[col]}); {UNPLANNED_ADVICE}"
     return None
-
-
-def _condition_from_sheet(ctx: _Context, row: pd.Series) -> str | None:
-    code = row["sheet_code"]
-    if not _given(code):
-        return None
-    conditions = ingest_sql.conditions_frame(ctx.wh, _protocol(ctx).protocol_id)
-    hit = conditions[conditions["code"] == code]
-    return None if hit.empty else str(hit["condition_id"].iloc[0])
 
 
 def _day(value) -> str:
@@ -514,7 +577,8 @@ def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
     done = _unchanged(ctx, raw, "sheet")
     if done and not _links_changed(ctx, raw):
         return done
-    rows, lines_total = read_sheet(raw.data, raw.path)
+    bad = RowErrors()
+    rows, lines_total = read_sheet(raw.data, raw.path, bad)
     protocol = _protocol(ctx)
     slots = _slots(ctx)
     by_id = {r["experiment_id"]: r for _, r in slots.iterrows()} if not slots.empty else {}
@@ -525,52 +589,45 @@ def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
     pot_of: dict[str, tuple[str, int]] = {}
     seen = ingest_sql.runs_so_far(ctx.wh, raw.path)
     claims = _Claims(ingest_sql.other_sheet_runs(ctx.wh, raw.path))
+    conditions = ingest_sql.conditions_frame(ctx.wh, protocol.protocol_id)
+    conditions = dict(zip(conditions["code"], conditions["condition_id"]))
     out = []
     for _, row in rows.iterrows():
-        where = f"{raw.path}:{row['line_no']}"
-        exp = row["experiment_id"]
-        slot = by_id.get(exp)
-        rec = row.to_dict()
-        rec.update(plan_id=None, day=None, slot=None, condition_id=None, charger_path=None,
-                   charger_sha256=None, pot_path=None, pot_sha256=None)
-        if slot is None and not row["unplanned"]:
-            raise HopstudyError(f"{where}: experiment {exp} is not in the plan (mark the run with notes"
-                                " starting 'unplanned:')")
-        clash = _contradiction(row, slot) if slot is not None else None
-        if clash and not row["unplanned"]:
-            raise HopstudyError(f"{where}: {exp}: {clash} (mark the run with notes starting 'unplanned:')")
-        if slot is not None and not clash:
-            rec.update(plan_id=slot["plan_id"], day=int(slot["day"]), slot=int(slot["slot"]),
-                       condition_id=slot["condition_id"])
-        else:
-            rec["condition_id"] = _condition_from_sheet(ctx, row)
-        if _given(row["charger_log"]):
-            log_raw = _read(_linked(ctx, raw, row, "charger_log"), "charger")
-            if log_raw.path not in parsed:
-                parsed[log_raw.path] = (log_raw, parse_charger(log_raw))
-            charged = parsed[log_raw.path][1].charge_for_experiment(log_raw.path)
-            if _given(row["sheet_charged_mah"]) and abs(row["sheet_charged_mah"] - charged) > 1:
-                raise HopstudyError(f"{where}: charged_mah {row['sheet_charged_mah']:g} contradicts {log_raw.path}"
-                                    f" ({charged:g} mAh)")
-            rec.update(charger_path=log_raw.path, charger_sha256=log_raw.sha256, sheet_charged_mah=None)
-        if _given(row["pot_log"]):
-            pot_path, pot_sha = _peek_pot(_linked(ctx, raw, row, "pot_log"), exp)
-            rec.update(pot_path=pot_path, pot_sha256=pot_sha)
-        same = claims.take_same_run(rec)
-        if same:
-            ctx.warnings.append(f"{where}: {exp} skipped: already ingested from {same[0]} line {same[1]}")
-            continue
-        if rec["charger_sha256"]:
-            _check_charger_free(claims, charger_lines, rec, where)
-            charger_lines[rec["charger_sha256"]] = charger_lines[rec["charger_path"]] = int(rec["line_no"])
-            chargers[rec["charger_path"]] = parsed[rec["charger_path"]]
-        if rec["pot_path"]:
-            _check_pot_free(ctx, pot_of, rec, where)
-            pot_of[exp] = (rec["pot_path"], int(rec["line_no"]))
-            pots.append((rec["pot_path"], exp))
-        seen[exp] = seen.get(exp, 0) + 1
-        rec["run"] = seen[exp]
-        out.append(rec)
+        with bad.row(int(row["line_no"])):
+            where = f"{raw.path}:{row['line_no']}"
+            exp = row["experiment_id"]
+            rec = row.to_dict()
+            rec.update(plan_id=None, day=None, slot=None, condition_id=None, charger_path=None,
+                       charger_sha256=None, pot_path=None, pot_sha256=None)
+            rec.update(_plan_fields(row, by_id, conditions, where))
+            if _given(row["charger_log"]):
+                log_raw = _read(_linked(ctx, raw, row, "charger_log"), "charger")
+                if log_raw.path not in parsed:
+                    parsed[log_raw.path] = (log_raw, parse_charger(log_raw))
+                charged = parsed[log_raw.path][1].charge_for_experiment(log_raw.path)
+                if _given(row["sheet_charged_mah"]) and abs(row["sheet_charged_mah"] - charged) > 1:
+                    raise HopstudyError(f"{where}: charged_mah {row['sheet_charged_mah']:g} contradicts {log_raw.path}"
+                                        f" ({charged:g} mAh)")
+                rec.update(charger_path=log_raw.path, charger_sha256=log_raw.sha256, sheet_charged_mah=None)
+            if _given(row["pot_log"]):
+                pot_path, pot_sha = _peek_pot(_linked(ctx, raw, row, "pot_log"), exp)
+                rec.update(pot_path=pot_path, pot_sha256=pot_sha)
+            same = claims.take_same_run(rec)
+            if same:
+                ctx.warnings.append(f"{where}: {exp} skipped: already ingested from {same[0]} line {same[1]}")
+                continue
+            if rec["charger_sha256"]:
+                _check_charger_free(claims, charger_lines, rec, where)
+                charger_lines[rec["charger_sha256"]] = charger_lines[rec["charger_path"]] = int(rec["line_no"])
+                chargers[rec["charger_path"]] = parsed[rec["charger_path"]]
+            if rec["pot_path"]:
+                _check_pot_free(ctx, pot_of, rec, where)
+                pot_of[exp] = (rec["pot_path"], int(rec["line_no"]))
+                pots.append((rec["pot_path"], exp))
+            seen[exp] = seen.get(exp, 0) + 1
+            rec["run"] = seen[exp]
+            out.append(rec)
+    bad.check()
     for log_raw, log in chargers.values():
         if log_raw.path not in ctx.done:
             ctx.done[log_raw.path] = _store_charger(ctx, log_raw, log)
@@ -649,9 +706,11 @@ def refit_passive_naming(wh: Warehouse, charger_sha256: str) -> list[str]:
 
 
 def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: str | None = None,
-                 protocol: Protocol | None = None, raw_root: str | Path | None = None) -> IngestReport:
+                 protocol: Protocol | None = None, raw_root: str | Path | None = None,
+                 keep_going: bool = False) -> IngestReport:
     """Ingest raw files (or folders of them); the sheet's charger_log and pot_log are followed, and must
-    lie inside the sheet's folder or `raw_root`."""
+    lie inside the sheet's folder or `raw_root`. Each file is atomic. A bad file raises its error, or
+    with `keep_going` is refused (listed in `refused` with every reason) and the other files go on."""
     if kind is not None:
         check_kind(kind)
     if experiment_id is not None:
@@ -659,32 +718,33 @@ def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: s
     ctx = _Context(wh, protocol, kind, experiment_id, raw_root=_raw_root(raw_root))
     if str(wh.path) != ":memory:":
         ingest_sql.set_memory_limit(wh)
+    refused: dict[str, Refusal] = {}
+
+    def attempt(path: object, step):
+        """Run one file's step; its error is raised, or with keep_going kept as the file's refusal."""
+        try:
+            return step()
+        except HopstudyError as exc:
+            if not keep_going:
+                raise
+            refused.setdefault(str(path), Refusal(str(path), tuple(str(exc).splitlines())))
+            return None
+
     explicit = {userfiles.resolved(p) for p in paths}
     jobs = []
-    for p in _expand([Path(p) for p in paths], ctx.warnings):
-        if kind is not None:
-            jobs.append((_ORDER[kind], str(p), p, kind))
-            continue
-        head = userfiles.read_head(p, 8192)
-        try:
-            found = detect_kind(head, p)
-        except HopstudyError:
-            if userfiles.resolved(p) in explicit:
-                raise
-            ctx.warnings.append(f"{p}: skipped (not a raw file hopstudy knows)")
-            continue
-        jobs.append((_ORDER[found], str(p), p, found))
+    expanded = [q for p in paths for q in attempt(p, lambda p=p: _expand([Path(p)], ctx.warnings)) or ()]
+    for p in expanded:
+        found = kind if kind is not None else attempt(p, lambda p=p: _detect(p, explicit, ctx.warnings))
+        if found is not None:
+            jobs.append((_ORDER[found], str(p), p, found))
     jobs.sort()
     before = ingest_sql.experiments_snapshot(wh)
     for _, _, p, k in jobs:
-        raw = _read(p, k)
-        if raw.path in ctx.done:
-            continue
-        ctx.done[raw.path] = _store(ctx, raw, k)
+        attempt(p, lambda p=p, k=k: _ingest_one(ctx, p, k))
     if any(f.kind == "charger" and f.outcome == "new_version" for f in ctx.done.values()):
         for path in ingest_sql.current_paths(wh, "passive"):
             if path not in ctx.done and Path(path).exists():
-                ctx.done[path] = _store(ctx, _read(Path(path), "passive"), "passive")
+                attempt(path, lambda path=path: _ingest_one(ctx, Path(path), "passive"))
     pva = plan_vs_actual(wh)
     missing = tuple(pva.loc[pva["status"] == "missing", "experiment_id"]) if not pva.empty else ()
     unplanned = tuple(pva.loc[pva["status"] == "unplanned", "experiment_id"]) if not pva.empty else ()
@@ -694,7 +754,26 @@ def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: s
                             + ", ".join(f"{e} x{n}" for e, n in zip(repeated["experiment_id"], repeated["runs"])))
     changes = describe_changes(before, ingest_sql.experiments_snapshot(wh))
     return IngestReport(tuple(ctx.done.values()), missing, unplanned, tuple(ctx.warnings),
-                        tuple(repeated["experiment_id"]) if len(repeated) else (), changes, _flagged(ctx))
+                        tuple(repeated["experiment_id"]) if len(repeated) else (), changes, _flagged(ctx),
+                        tuple(refused.values()))
+
+
+def _detect(p: Path, explicit: set[Path], warnings: list[str]) -> str | None:
+    """The kind of raw file `p` is; one found inside a folder that is no raw file is skipped with a
+    warning, one named directly is refused."""
+    try:
+        return detect_kind(userfiles.read_head(p, 8192), p)
+    except HopstudyError:
+        if userfiles.resolved(p) in explicit:
+            raise
+        warnings.append(f"{p}: skipped (not a raw file hopstudy knows)")
+        return None
+
+
+def _ingest_one(ctx: _Context, p: Path, kind: str) -> None:
+    raw = _read(p, kind)
+    if raw.path not in ctx.done:
+        ctx.done[raw.path] = _store(ctx, raw, kind)
 
 
 _WATCHED = (("date", "date"), ("starts", "starts"), ("jumps", "jumps"), ("duration_min", "duration"),

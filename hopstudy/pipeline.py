@@ -11,7 +11,8 @@ commands and the demo open it here and call the same stage functions in the same
     analyze    hopstudy.analysis.analyze
     report     hopstudy.report.build_report
 
-This module imports only the store, so opening a warehouse costs Python + DuckDB and no more.
+This module imports only the store (and the error types), so opening a warehouse costs Python + DuckDB
+and no more. It also finds the warehouse: see `locate_warehouse`.
 """
 
 from __future__ import annotations

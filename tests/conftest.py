@@ -30,6 +30,12 @@ def warehouse_path(tmp_path: Path) -> Path:
     return tmp_path / "wh" / "test.duckdb"
 
 
+def stderr_after_warehouse(res) -> list[str]:
+    """A command's stderr lines after the line naming the warehouse it used (when it got that far)."""
+    lines = res.stderr.strip().splitlines()
+    return lines[1:] if lines and lines[0].startswith("warehouse: ") else lines
+
+
 def run_cli(*args: str, cwd: Path | None = None, env: dict | None = None, timeout: float = 300):
     """Run the real `hopstudy` command in a subprocess."""
     full_env = {**os.environ, **(env or {})}

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import hypothesis.strategies as st
 import pytest
-from conftest import PROTOCOL_PATH, run_cli
+from conftest import PROTOCOL_PATH, run_cli, stderr_after_warehouse
 from hypothesis import HealthCheck, given, settings
 
 from hopstudy.demo import run_demo
@@ -502,7 +502,7 @@ def test_corpus_through_the_cli_exit_1_one_line_no_catch_all(case, study, cli_wh
         with Warehouse.open(cli_wh, read_only=True) as wh:
             case.check(wh.con, before)
         return
-    lines = res.stderr.strip().splitlines()
+    lines = stderr_after_warehouse(res)
     assert res.returncode == 1 and len(lines) == 1 and lines[0].startswith("error: "), res.stderr
     assert re.search(case.needle, lines[0]), lines[0]
     assert _counts_of(cli_wh) == before
@@ -537,7 +537,7 @@ def test_disk_full_during_ingest_is_one_line_naming_the_file_and_nothing_is_writ
 
     res = subprocess.run([sys.executable, "-m", "hopstudy", "ingest", str(log), "--warehouse", str(db)],
                          capture_output=True, text=True, timeout=TIMEOUT_S * 2, preexec_fn=limited, check=False)
-    lines = res.stderr.strip().splitlines()
+    lines = stderr_after_warehouse(res)
     assert res.returncode == 1 and len(lines) == 1 and not CATCH_ALL.search(res.stderr), res.stderr
     assert lines[0].startswith(f"error: {log.resolve()}: not stored: {db}: nothing written: "), lines[0]
     assert _counts_of(db) == before

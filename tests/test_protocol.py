@@ -59,11 +59,20 @@ def test_bad_fields_are_rejected_with_their_name(old, new, field):
     assert old in TEXT
     with pytest.raises(HopstudyError) as exc:
         parse_protocol(TEXT.replace(old, new, 1), "p.toml")
-    msg = str(exc.value)
-    assert msg.startswith("p.toml: field ")
-    assert "\n" not in msg
+    lines = str(exc.value).splitlines()
+    assert lines and all(line.startswith("p.toml: field ") for line in lines)
     if field:
-        assert field in msg
+        assert any(field in line for line in lines)
+
+
+def test_every_invalid_field_is_listed_one_line_each():
+    text = TEXT.replace("start_mark_m = 0.42", "start_mark_m = 42", 1).replace("alpha = 0.05", "alpha = 5", 1)
+    with pytest.raises(HopstudyError) as exc:
+        parse_protocol(text, "p.toml")
+    lines = str(exc.value).splitlines()
+    assert len(lines) == 2 and "more" not in str(exc.value)
+    assert lines[0].startswith("p.toml: field experiment.start_mark_m: start_mark_m = 42.0 is outside")
+    assert lines[1].startswith("p.toml: field analysis.alpha: ")
 
 
 def test_missing_conversion_is_a_contradiction_named():

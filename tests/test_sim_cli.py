@@ -14,6 +14,11 @@ def test_sweep_trajectory_and_predict_through_the_cli(tmp_path):
                     "0.038,835.36,,1,1e-5\n0.038,835.36,517.67,1,1e-5\n0.051,1091.36,0,0.5,1e-5\n")
     wh = str(tmp_path / "w.duckdb")
     res = run_cli("sweep", str(grid), "--out", str(tmp_path / "r.csv"), "--warehouse", wh)
+    assert res.returncode == 1 and f"no warehouse at {wh} (--warehouse)" in res.stderr  # sweep makes none
+    res = run_cli("plan", str(PROTOCOL_PATH), "--days", "20", "--per-day", "12", "--out", str(tmp_path / "sheets"),
+                  "--warehouse", wh)
+    assert res.returncode == 0, res.stderr
+    res = run_cli("sweep", str(grid), "--out", str(tmp_path / "r.csv"), "--warehouse", wh)
     assert res.returncode == 0, res.stderr
     out = pd.read_csv(tmp_path / "r.csv")
     assert list(out.columns[:5]) == ["foot_radius_m", "extension_stiffness_n_per_m", "ad_coefficient_kg_per_s",

@@ -136,6 +136,13 @@ def planned_wh(tmp_path_factory):
     return root, wh
 
 
+def after_warehouse_line(res, wh: Path) -> str:
+    """stderr after its first line, which names the warehouse the command used (every command gives it)."""
+    first, _, rest = res.stderr.partition("\n")
+    assert first == f"warehouse: {wh}", res.stderr
+    return rest
+
+
 def test_sql_refuses_the_issues_writes_and_reads_through_the_cli(planned_wh):
     root, wh = planned_wh
     before = _tree(root)
@@ -143,8 +150,9 @@ def test_sql_refuses_the_issues_writes_and_reads_through_the_cli(planned_wh):
     for stmt in ISSUE_ATTACKS:
         res = run_cli("sql", stmt, "--warehouse", str(wh), "--format", "csv", cwd=root, env={"HOME": str(root / "home")})
         assert res.returncode == 1, (stmt, res.stdout)
-        assert res.stdout == "" and res.stderr.startswith("error: sql: refused"), (stmt, res.stderr)
-        assert res.stderr.count("\n") == 1 and "Traceback" not in res.stderr
+        notes = after_warehouse_line(res, wh)
+        assert res.stdout == "" and notes.startswith("error: sql: refused"), (stmt, res.stderr)
+        assert notes.count("\n") == 1 and "Traceback" not in res.stderr
     assert _tree(root) == before
     assert hashlib.sha256(Path("/etc/passwd").read_bytes()).hexdigest() == passwd
     assert not (root / "pwned.csv").exists() and not (root / "home" / ".duckdb").exists()
@@ -194,7 +202,7 @@ def test_sql_keeps_views_catalogs_and_explain_for_analysts(planned_wh):
     res = run_cli("sql", "SELECT table_name FROM information_schema.tables WHERE table_type = 'VIEW' ORDER BY 1",
                   "--format", "json", "--warehouse", str(wh))
     assert res.returncode == 0, res.stderr
-    assert [r["table_name"] for r in json.loads(res.stdout)] == views and res.stderr == ""
+    assert [r["table_name"] for r in json.loads(res.stdout)] == views and after_warehouse_line(res, wh) == ""
 
     def q(sql):
         return read_only_query(wh, sql, row_limit=1000, timeout_s=30, memory_limit="1GB")
@@ -219,12 +227,12 @@ def test_sql_row_limit_cuts_with_one_line_on_stderr(planned_wh):
     res = run_cli("sql", "SELECT * FROM range(100000000)", "--format", "csv", "--warehouse", str(wh), timeout=120)
     assert res.returncode == 0, res.stderr
     assert res.stdout.splitlines() == ["range"] + [str(i) for i in range(10_000)]
-    assert res.stderr == "sql: rows cut at 10000 (--limit); the query has more\n"
+    assert after_warehouse_line(res, wh) == "sql: rows cut at 10000 (--limit); the query has more\n"
     res = run_cli("sql", "SELECT * FROM range(100000000)", "--format", "json", "--limit", "3", "--warehouse", str(wh))
     assert json.loads(res.stdout) == [{"range": 0}, {"range": 1}, {"range": 2}]
-    assert res.stderr == "sql: rows cut at 3 (--limit); the query has more\n"
+    assert after_warehouse_line(res, wh) == "sql: rows cut at 3 (--limit); the query has more\n"
     res = run_cli("sql", "SELECT * FROM range(3)", "--limit", "3", "--warehouse", str(wh))
-    assert res.returncode == 0 and res.stderr == "" and res.stdout.splitlines()[-1] == "(3 rows)"
+    assert res.returncode == 0 and after_warehouse_line(res, wh) == "" and res.stdout.splitlines()[-1] == "(3 rows)"
     res = run_cli("sql", "--help")
     assert "10000" in res.stdout and "30.0" in res.stdout and "1GB" in res.stdout
 
@@ -240,7 +248,7 @@ def test_sql_time_limit_interrupts_a_runaway_query(planned_wh):
     res = run_cli("sql", f"SELECT 1; {runaway}", "--timeout", "2", "--warehouse", str(wh), timeout=60)
     elapsed = time.monotonic() - t0
     assert res.returncode == 1 and res.stdout == ""
-    assert res.stderr == "error: sql: stopped after 2 s (the time limit; --timeout to change it)\n"
+    assert after_warehouse_line(res, wh) == "error: sql: stopped after 2 s (the time limit; --timeout to change it)\n"
     assert 2 <= elapsed < 20
 
 
@@ -251,10 +259,11 @@ def test_sql_memory_limit_stops_hungry_queries_with_one_line(planned_wh):
                    "SELECT range(1000000) FROM range(10000)"]:  # 10,000 lists of a million, under the row limit
         res = run_cli("sql", hungry, "--memory-limit", "256MB", "--warehouse", str(wh), timeout=120)
         assert res.returncode == 1 and res.stdout == "", hungry
-        assert res.stderr.startswith("error: sql: the query needs more than the 256 MB memory limit"), res.stderr
-        assert res.stderr.count("\n") == 1
+        notes = after_warehouse_line(res, wh)
+        assert notes.startswith("error: sql: the query needs more than the 256 MB memory limit"), res.stderr
+        assert notes.count("\n") == 1
     res = run_cli("sql", "SELECT 1", "--memory-limit", "lots", "--warehouse", str(wh))
-    assert res.returncode == 1 and res.stderr == (
+    assert res.returncode == 1 and after_warehouse_line(res, wh) == (
         "error: sql: --memory-limit must be a size such as 512MB or 2GB, not 'lots'\n")
 
 

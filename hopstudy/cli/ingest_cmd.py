@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+from collections import Counter
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from hopstudy.cli.common import WarehouseOpt, app, out, with_warehouse
+from hopstudy.cli.common import WarehouseOpt, app, err, out, with_warehouse
 
 
 @app.command()
@@ -29,6 +30,10 @@ def ingest(
 ) -> None:
     """Ingest raw files into the warehouse, one transaction per file; the same bytes again change nothing.
 
+    A bad file is refused with every reason (each bad row of a sheet, by line) and the other files go
+    on; the summary counts what was ingested, unchanged and refused, and the exit status is 1 if any
+    file was refused.
+
     Only regular files are read (a FIFO, device or folder is refused before it is opened), each kind
     under a size limit. The charger_log and pot_log a sheet or calibration names must resolve, links
     followed, inside the folder tree of that sheet (or of --raw-root); anything else is refused.
@@ -42,7 +47,7 @@ def ingest(
 
     proto = load_protocol(protocol) if protocol else None
     report = with_warehouse(warehouse, lambda wh: ingest_paths(wh, paths, kind=kind, experiment_id=experiment,
-                                                               protocol=proto, raw_root=raw_root))
+                                                               protocol=proto, raw_root=raw_root, keep_going=True))
     for f in report.files:
         damage = f", {f.lines_damaged} damaged line(s)" if f.lines_damaged else ""
         out.print(f"{f.outcome:11s} {f.kind:7s} v{f.version} {f.path} ({f.lines_total} lines{damage})", markup=False)
@@ -61,3 +66,12 @@ def ingest(
                   f"{', ...' if len(report.missing_planned) > 10 else ''})", markup=False)
     if report.unplanned_runs:
         out.print(f"unplanned runs: {', '.join(report.unplanned_runs)}", markup=False)
+    for r in report.refused:
+        out.print(f"{'refused':11s} {r.path}", markup=False)
+        for reason in r.reasons:
+            err.print(f"error: {reason}", markup=False)
+    outcomes = Counter(f.outcome for f in report.files)
+    out.print("summary: " + ", ".join(f"{n} {outcome.replace('_', ' ')}" for outcome, n in sorted(outcomes.items()))
+              + f"{', ' if outcomes else ''}{len(report.refused)} refused", markup=False)
+    if report.refused:
+        raise typer.Exit(1)

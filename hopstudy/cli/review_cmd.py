@@ -176,10 +176,12 @@ def review(
     elif accept_unflagged:
         r = with_warehouse(warehouse, lambda wh: decisions.accept_unflagged(wh, who))
         out.print(f"{r.n_accepted} unflagged pending jumps accepted by {r.decided_by}"
-                  f" at {r.decided_at:%Y-%m-%d %H:%M:%S} UTC" if r.n_accepted else "no unflagged jump is pending: none accepted")
+                  f" at {r.decided_at:%Y-%m-%d %H:%M:%S} UTC" if r.n_accepted else "no unflagged jump pending: none accepted")
     else:
-        from hopstudy.review import server
+        from hopstudy.cli.common import say_warehouse
         from hopstudy.pipeline import locate_warehouse
+        from hopstudy.review import server
 
         path = locate_warehouse(warehouse)
+        say_warehouse(path)
         server.serve(path, port, not no_browser, reviewer=who)
