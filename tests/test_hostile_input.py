@@ -469,9 +469,19 @@ def test_corpus_in_process_refused_in_one_line_and_nothing_written(case, study, 
         return
     with pytest.raises(HopstudyError) as err:
         guarded(lambda: _run_in_process(hostile_wh, argv))
-    message = str(err.value)
-    assert "\n" not in message and re.search(case.needle, message), message
+    lines = str(err.value).splitlines()
+    assert re.search(case.needle, lines[0]) and _one_line_per_bad_row(case, lines), lines
     assert table_counts(hostile_wh.con) == before
+
+
+def _one_line_per_bad_row(case: Case, lines: list[str]) -> bool:
+    """One line per error: a single one, or (a sheet listing every bad row) each naming the sheet and
+    its own line, in line order."""
+    if len(lines) == 1:
+        return True
+    at = [re.match(r".*sheet\.csv:(\d+): ", line) for line in lines]
+    return case.group == "sheet" and all(at) and [int(m.group(1)) for m in at] == sorted(
+        {int(m.group(1)) for m in at})
 
 
 CLI_CASES = [c for c in CASES if c.cli]
@@ -503,7 +513,8 @@ def test_corpus_through_the_cli_exit_1_one_line_no_catch_all(case, study, cli_wh
             case.check(wh.con, before)
         return
     lines = stderr_after_warehouse(res)
-    assert res.returncode == 1 and len(lines) == 1 and lines[0].startswith("error: "), res.stderr
+    assert res.returncode == 1 and all(line.startswith("error: ") for line in lines), res.stderr
+    assert _one_line_per_bad_row(case, [line.removeprefix("error: ") for line in lines]), res.stderr
     assert re.search(case.needle, lines[0]), lines[0]
     assert _counts_of(cli_wh) == before
 

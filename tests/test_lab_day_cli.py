@@ -98,6 +98,14 @@ def test_plan_inside_a_raw_folder_with_no_study_warehouse_is_refused_and_makes_n
     assert files_under(tmp_path) == []
 
 
+def test_a_plan_that_fails_leaves_no_warehouse_behind(tmp_path):
+    res = cli("plan", str(PROTOCOL_PATH), "--days", "3", "--per-day", "6", cwd=tmp_path)
+    assert res.returncode == 1 and "plan infeasible" in res.stderr
+    res = cli("plan", str(PROTOCOL_PATH), "--days", "3", "--per-day", "6", "--warehouse", "a/b/w.duckdb", cwd=tmp_path)
+    assert res.returncode == 1 and "plan infeasible" in res.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.parametrize("args", [("ingest", "sheet.csv"), ("jumps",), ("report", "--format", "html"),
                                   ("status",), ("sql", "SELECT 1"), ("review", "--list"), ("analyze",)])
 def test_every_command_but_plan_refuses_a_missing_warehouse_naming_the_path(tmp_path, args):
@@ -201,3 +209,25 @@ def test_multi_file_ingest_goes_on_past_a_bad_file_and_ends_with_a_summary(plann
     assert res.returncode == 0, res.stderr
     assert "summary: 1 ingested, 2 unchanged, 0 refused" in res.stdout.splitlines()
     assert sorted(e for e, _ in experiments(study / "warehouse" / "hopstudy.duckdb")) == sorted([e1, e2])
+
+
+def test_the_readers_list_every_bad_row_in_line_order():
+    from hopstudy.errors import HopstudyError
+    from hopstudy.ingest.passive import read_passive
+    from hopstudy.ingest.sheet import read_sheet
+
+    sheet = (b"experiment_id,date,starts,jumps,duration_min\n"
+             b"D01-E01,2021-03-01,1,25,12\n"
+             b"D01-E02,March 1,1,25,12\n"
+             b"D01-E03,2021-03-01,1,25\n"
+             b"D01-E04,2021-03-01,0,25,12\n")
+    with pytest.raises(HopstudyError) as exc:
+        read_sheet(sheet, "s.csv")
+    assert str(exc.value).splitlines() == ["s.csv:3: date 'March 1' is not an ISO date (YYYY-MM-DD)",
+                                           "s.csv:4: 4 fields, the header has 5",
+                                           "s.csv:5: starts must be at least 1, got 0"]
+    passive = b"date,duration_min,charged_mah\n2021-02-26,x,130\n2021-02-26,20,\n2021-02-26,30,185\n"
+    with pytest.raises(HopstudyError) as exc:
+        read_passive(passive, "p.csv")
+    assert str(exc.value).splitlines() == ["p.csv:2: duration_min 'x' is not a number",
+                                           "p.csv:3: neither charged_mah nor charger_log is given"]

@@ -76,12 +76,25 @@ def main(argv: list[str] | None = None) -> None:
 
 def with_warehouse(path: Path | None, fn: Callable[..., T], read_only: bool = False, create: bool = False) -> T:
     """Open the warehouse the pipeline finds (made only with `create`: `plan`), say on stderr which file
-    it is, run the stage `fn(wh)` on it, close it."""
-    from hopstudy.pipeline import open_warehouse
+    it is, run the stage `fn(wh)` on it, close it. A warehouse made for a command that then fails (an
+    infeasible plan) is removed again: a failed command leaves none behind."""
+    from hopstudy.pipeline import locate_warehouse, open_warehouse
 
-    with open_warehouse(path, read_only=read_only, create=create) as wh:
-        say_warehouse(wh.path)
-        return fn(wh)
+    target = locate_warehouse(path, create=create and not read_only)
+    new = str(target) != ":memory:" and not (target.exists() or target.is_symlink())
+    new_folders = [p for p in (target.parent, *target.parent.parents) if not p.exists()] if new else []
+    try:
+        with open_warehouse(target, read_only=read_only, create=create) as wh:
+            say_warehouse(wh.path)
+            return fn(wh)
+    except BaseException:
+        if new:
+            for leftover in (target, target.with_name(target.name + ".wal")):
+                leftover.unlink(missing_ok=True)
+            for folder in new_folders:  # innermost first: only the folders this command made, if still empty
+                if folder.is_dir() and not any(folder.iterdir()):
+                    folder.rmdir()
+        raise
 
 
 def say_warehouse(path: Path) -> None:
