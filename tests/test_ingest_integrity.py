@@ -231,6 +231,7 @@ def test_pot_log_with_no_experiment_id_is_refused_naming_file_and_line(tmp_path)
 def test_same_bytes_with_another_experiment_id_is_an_error_naming_the_stored_one(tmp_path):
     pot = headerless_pot(tmp_path / "anon.pot")
     db = tmp_path / "w.duckdb"
+    Warehouse.open(db).close()  # the study's warehouse (from the command line only `plan` makes one)
     assert run_cli("ingest", str(pot), "--experiment", "D01-E01", "--warehouse", str(db)).returncode == 0
     res = run_cli("ingest", str(pot), "--experiment", "D01-E02", "--warehouse", str(db))
     expected = f"{pot.resolve()}: these bytes are already ingested for experiment D01-E01, not D01-E02"
@@ -249,6 +250,7 @@ def test_second_pot_log_for_an_experiment_is_refused_until_it_replaces_the_first
     second = tmp_path / "D01-E01-retake.pot"
     write_pot_log(second, "D01-E01", apex_com_m=parametric_apex_com_m(1, 2), seed=2, duration_s=9.0)
     db = tmp_path / "w.duckdb"
+    Warehouse.open(db).close()  # the study's warehouse (from the command line only `plan` makes one)
     assert run_cli("ingest", str(first), "--warehouse", str(db)).returncode == 0
     res = run_cli("ingest", str(second), "--warehouse", str(db))
     reason = (f"experiment D01-E01 already has pot log {first.resolve()}; to replace it, put the new bytes at"

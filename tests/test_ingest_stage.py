@@ -293,8 +293,7 @@ def test_cli_ingests_and_reports_errors_in_one_line(tmp_path, protocol):
         small_plan(wh, protocol)
     sheet = write_sheet(tmp_path / "sheet.csv", [row("D01-E01"), row("D01-E02", starts="x")])
     res = run_cli("ingest", str(sheet), "--warehouse", str(db), cwd=tmp_path)
-    assert res.returncode == 1 and res.stderr.splitlines() == [
-        f"warehouse: {db}", f"error: {sheet.resolve()}:3: starts 'x' is not a whole number"]
+    assert res.returncode == 1 and res.stderr.strip() == f"error: {sheet.resolve()}:3: starts 'x' is not a whole number"
     assert f"refused     {sheet}" in res.stdout.splitlines() and "summary: 0 refused" not in res.stdout
     write_sheet(sheet, [row("D01-E01")])
     passive_csv(tmp_path / "passive.csv")

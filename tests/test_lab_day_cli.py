@@ -80,7 +80,7 @@ def test_ingest_run_inside_the_raw_folder_uses_the_study_warehouse_and_makes_not
     res = cli("ingest", "sheet.csv", cwd=day)
     assert res.returncode == 0, res.stderr
     used = study / "warehouse" / "hopstudy.duckdb"
-    assert f"warehouse: {used}" in res.stderr.splitlines()
+    assert res.stdout.splitlines()[-1] == f"summary: 1 ingested, 0 refused (warehouse: {used})"
     assert files_under(study / "raw") == [day / "sheet.csv"]
     assert [e for e, _ in experiments(used)] == [e1, e2]
     # status, sql and jumps from deeper still find it
@@ -199,7 +199,7 @@ def test_multi_file_ingest_goes_on_past_a_bad_file_and_ends_with_a_summary(plann
     assert any(line.startswith("ingested    passive") and line.split()[3] == str(passive) for line in out)
     assert any(line.startswith("ingested    sheet") and line.split()[3] == str(good) for line in out)
     assert f"refused     {bad}" in out
-    assert "summary: 2 ingested, 1 refused" in out
+    assert out[-1] == f"summary: 2 ingested, 1 refused (warehouse: {Path('warehouse') / 'hopstudy.duckdb'})"
     assert f"error: {bad}:1: experiment sheet header lacks column(s) jumps" in res.stderr.splitlines()
     assert [line for line in res.stderr.splitlines() if line.startswith("error:")] == [
         f"error: {bad}:1: experiment sheet header lacks column(s) jumps"]
@@ -207,7 +207,7 @@ def test_multi_file_ingest_goes_on_past_a_bad_file_and_ends_with_a_summary(plann
     write_sheet(bad, [run(e1, c1)])
     res = cli("ingest", str(bad), str(passive), str(good), cwd=study)
     assert res.returncode == 0, res.stderr
-    assert "summary: 1 ingested, 2 unchanged, 0 refused" in res.stdout.splitlines()
+    assert res.stdout.splitlines()[-1].startswith("summary: 1 ingested, 2 unchanged, 0 refused (warehouse: ")
     assert sorted(e for e, _ in experiments(study / "warehouse" / "hopstudy.duckdb")) == sorted([e1, e2])
 
 

@@ -328,7 +328,7 @@ def test_sql_reads_the_warehouses_views_on_its_closed_connection(study_wh):
     assert len(want) == 240 and all(j is not None for _, j, _ in want)
     res = run_cli("sql", "SELECT experiment_id, joules_per_jump, status FROM experiments ORDER BY 1",
                   "--format", "json", "--warehouse", str(path))
-    assert res.returncode == 0 and res.stderr == "", res.stderr
+    assert res.returncode == 0 and res.stderr == f"warehouse: {path}\n", res.stderr  # stdout is the JSON alone
     assert [(r["experiment_id"], r["joules_per_jump"], r["status"]) for r in json.loads(res.stdout)] == want
     res = run_cli("sql", "SELECT count(*) AS n FROM jumps; SELECT count(*) AS n FROM jumps", "--format", "csv",
                   "--warehouse", str(path))

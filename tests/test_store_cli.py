@@ -137,7 +137,7 @@ def planned_wh(tmp_path_factory):
 
 
 def after_warehouse_line(res, wh: Path) -> str:
-    """stderr after its first line, which names the warehouse the command used (every command gives it)."""
+    """stderr after its first line, which names the warehouse a command that succeeded used."""
     first, _, rest = res.stderr.partition("\n")
     assert first == f"warehouse: {wh}", res.stderr
     return rest
@@ -150,9 +150,8 @@ def test_sql_refuses_the_issues_writes_and_reads_through_the_cli(planned_wh):
     for stmt in ISSUE_ATTACKS:
         res = run_cli("sql", stmt, "--warehouse", str(wh), "--format", "csv", cwd=root, env={"HOME": str(root / "home")})
         assert res.returncode == 1, (stmt, res.stdout)
-        notes = after_warehouse_line(res, wh)
-        assert res.stdout == "" and notes.startswith("error: sql: refused"), (stmt, res.stderr)
-        assert notes.count("\n") == 1 and "Traceback" not in res.stderr
+        assert res.stdout == "" and res.stderr.startswith("error: sql: refused"), (stmt, res.stderr)
+        assert res.stderr.count("\n") == 1 and "Traceback" not in res.stderr
     assert _tree(root) == before
     assert hashlib.sha256(Path("/etc/passwd").read_bytes()).hexdigest() == passwd
     assert not (root / "pwned.csv").exists() and not (root / "home" / ".duckdb").exists()
@@ -248,7 +247,7 @@ def test_sql_time_limit_interrupts_a_runaway_query(planned_wh):
     res = run_cli("sql", f"SELECT 1; {runaway}", "--timeout", "2", "--warehouse", str(wh), timeout=60)
     elapsed = time.monotonic() - t0
     assert res.returncode == 1 and res.stdout == ""
-    assert after_warehouse_line(res, wh) == "error: sql: stopped after 2 s (the time limit; --timeout to change it)\n"
+    assert res.stderr == "error: sql: stopped after 2 s (the time limit; --timeout to change it)\n"
     assert 2 <= elapsed < 20
 
 
@@ -259,11 +258,10 @@ def test_sql_memory_limit_stops_hungry_queries_with_one_line(planned_wh):
                    "SELECT range(1000000) FROM range(10000)"]:  # 10,000 lists of a million, under the row limit
         res = run_cli("sql", hungry, "--memory-limit", "256MB", "--warehouse", str(wh), timeout=120)
         assert res.returncode == 1 and res.stdout == "", hungry
-        notes = after_warehouse_line(res, wh)
-        assert notes.startswith("error: sql: the query needs more than the 256 MB memory limit"), res.stderr
-        assert notes.count("\n") == 1
+        assert res.stderr.startswith("error: sql: the query needs more than the 256 MB memory limit"), res.stderr
+        assert res.stderr.count("\n") == 1
     res = run_cli("sql", "SELECT 1", "--memory-limit", "lots", "--warehouse", str(wh))
-    assert res.returncode == 1 and after_warehouse_line(res, wh) == (
+    assert res.returncode == 1 and res.stderr == (
         "error: sql: --memory-limit must be a size such as 512MB or 2GB, not 'lots'\n")
 
 

@@ -74,9 +74,11 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(2)
 
 
-def with_warehouse(path: Path | None, fn: Callable[..., T], read_only: bool = False, create: bool = False) -> T:
-    """Open the warehouse the pipeline finds (made only with `create`: `plan`), say on stderr which file
-    it is, run the stage `fn(wh)` on it, close it. A warehouse made for a command that then fails (an
+def with_warehouse(path: Path | None, fn: Callable[..., T], read_only: bool = False, create: bool = False,
+                   say: bool = True) -> T:
+    """Open the warehouse the pipeline finds (made only with `create`: `plan`), run the stage `fn(wh)` on
+    it, close it and (unless the command names it in its own summary) say on stderr which file it was;
+    a failed command's error stays its one line. A warehouse made for a command that then fails (an
     infeasible plan) is removed again: a failed command leaves none behind."""
     from hopstudy.pipeline import locate_warehouse, open_warehouse
 
@@ -85,8 +87,7 @@ def with_warehouse(path: Path | None, fn: Callable[..., T], read_only: bool = Fa
     new_folders = [p for p in (target.parent, *target.parent.parents) if not p.exists()] if new else []
     try:
         with open_warehouse(target, read_only=read_only, create=create) as wh:
-            say_warehouse(wh.path)
-            return fn(wh)
+            result = fn(wh)
     except BaseException:
         if new:
             for leftover in (target, target.with_name(target.name + ".wal")):
@@ -95,6 +96,9 @@ def with_warehouse(path: Path | None, fn: Callable[..., T], read_only: bool = Fa
                 if folder.is_dir() and not any(folder.iterdir()):
                     folder.rmdir()
         raise
+    if say:
+        say_warehouse(target)
+    return result
 
 
 def say_warehouse(path: Path) -> None:

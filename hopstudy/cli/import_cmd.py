@@ -26,6 +26,6 @@ def import_cmd(
 
     target = warehouse or default_warehouse_path()
     check_not_in_raw(target)
-    say_warehouse(target)
     rep = import_warehouse(target, directory)
+    say_warehouse(target)
     out.print(f"imported {len(rep.tables)} tables ({sum(rep.tables.values())} rows) from {rep.directory}")

@@ -46,8 +46,8 @@ def ingest(
     from hopstudy.protocol import load_protocol
 
     proto = load_protocol(protocol) if protocol else None
-    report = with_warehouse(warehouse, lambda wh: ingest_paths(wh, paths, kind=kind, experiment_id=experiment,
-                                                               protocol=proto, raw_root=raw_root, keep_going=True))
+    used, report = with_warehouse(warehouse, lambda wh: (wh.path, ingest_paths(
+        wh, paths, kind=kind, experiment_id=experiment, protocol=proto, raw_root=raw_root, keep_going=True)), say=False)
     for f in report.files:
         damage = f", {f.lines_damaged} damaged line(s)" if f.lines_damaged else ""
         out.print(f"{f.outcome:11s} {f.kind:7s} v{f.version} {f.path} ({f.lines_total} lines{damage})", markup=False)
@@ -72,6 +72,6 @@ def ingest(
             err.print(f"error: {reason}", markup=False)
     outcomes = Counter(f.outcome for f in report.files)
     out.print("summary: " + ", ".join(f"{n} {outcome.replace('_', ' ')}" for outcome, n in sorted(outcomes.items()))
-              + f"{', ' if outcomes else ''}{len(report.refused)} refused", markup=False)
+              + f"{', ' if outcomes else ''}{len(report.refused)} refused (warehouse: {used})", markup=False)
     if report.refused:
         raise typer.Exit(1)

@@ -44,8 +44,8 @@ def sql(
     if fmt not in ("table", "csv", "json"):
         raise HopstudyError(f"sql: --format must be table, csv or json, not {fmt!r}")
     path = locate_warehouse(warehouse)
-    say_warehouse(path)
     res = read_only_query(path, query, row_limit=limit, timeout_s=timeout_s, memory_limit=memory_limit)
+    say_warehouse(path)
     if res.cut_at is not None:
         err.print(f"sql: rows cut at {res.cut_at} (--limit); the query has more", markup=False)
     if fmt == "csv":
