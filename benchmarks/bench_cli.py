@@ -73,7 +73,7 @@ def make_warehouse(tmp: Path) -> Path:
     plan = make_plan(protocol, 25, 12, "auto", 3)
     study = write_study(tmp / "raw", plan, protocol, seed=3, pot_duration_s=30.0, pot_jumps=3, pot_every=50)
     path = tmp / "study.duckdb"
-    with open_warehouse(path) as wh:
+    with open_warehouse(path, create=True) as wh:
         store_plan(wh, protocol, plan, str(PROTOCOL))
         ingest_paths(wh, [study.sheet_path, study.passive_path])
     return path
@@ -83,7 +83,7 @@ def empty_warehouse(tmp: Path) -> Path:
     from hopstudy.pipeline import open_warehouse
 
     path = tmp / "empty.duckdb"
-    open_warehouse(path).close()
+    open_warehouse(path, create=True).close()
     return path
 
 

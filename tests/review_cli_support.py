@@ -44,7 +44,7 @@ def build_review_study(root: Path) -> ReviewStudy:
     protocol = load_protocol(protocol_path)
     raw = root / "raw"
     wh_path = root / "wh.duckdb"
-    with open_warehouse(wh_path) as wh:
+    with open_warehouse(wh_path, create=True) as wh:
         plan = plan_study(wh, protocol, 2, 12, "auto", 4, out_dir=root / "sheets", source_path=protocol_path).plan
         truth = write_study(raw, plan.slots, protocol, seed=4, pot_duration_s=POT_S, pot_every=10, damage_every=0)
         exps = sorted(truth.pot_truths)

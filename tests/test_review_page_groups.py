@@ -47,6 +47,8 @@ def test_grouped_queue_filters_and_whole_experiment_decisions(chromium, study): 
         assert page.locator("#queue details.day").nth(1).get_attribute("open") is None  # day 2 is collapsed
         page.click("#queue details.day:nth-child(2) > summary")
         page.click(f'details.exp[data-experiment-id="{uncounted}"] summary .ename')
+        # the jump items are made on the "toggle" event, which the browser fires after the click returns
+        page.wait_for_selector(f'#queue li[data-jump-id="{uncounted}/4"]', state="visible")
         assert visible_jumps(page) == [study.dropped_jump_id] + [f"{uncounted}/{i}" for i in range(1, 5)]
         screenshot(page, "review_groups_flagged.png")
 
