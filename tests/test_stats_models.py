@@ -172,11 +172,26 @@ def test_mixed_model_zero_day_variance_is_flagged_as_boundary():
     assert day_var < 0  # the moment estimate is negative: the REML optimum is at zero
     res = mixed_model_day(df)
     assert res.boundary and res.day_variance < 1e-4 * res.residual_variance
-    assert "boundary" in res.note and "OLS" in res.note
+    assert "day variance estimated as zero (the edge of its range" in res.note and "OLS" in res.note
     assert res.max_abs_diff_vs_ols < 1e-6
     assert res.lrt_statistic == pytest.approx(0.0, abs=1e-6) and res.lrt_pvalue > 0.4
     rows = res.to_frame()
     assert len(rows) == 8 and rows["boundary"].all() and rows["warnings"].str.contains("boundary").all()
+
+
+def test_a_boundary_warning_with_a_positive_day_variance_is_not_called_zero():
+    """Three days, one replicate: statsmodels warns "the MLE may be on the boundary" (from the ML refit
+    for the likelihood-ratio test, which puts the day variance at zero) while the REML day variance is
+    clearly positive (12 % of the total). The result is not flagged as at the boundary, and the note says
+    which fit is at zero, never "~0"."""
+    df = design(n_days=3, reps=1, day_sd=0.8, resid_sd=1.6, seed=2)
+    res = mixed_model_day(df)
+    assert any("boundary" in w for w in res.warnings)  # the case: statsmodels warned
+    assert res.day_variance > 0.1 * res.residual_variance
+    assert not res.boundary and not res.to_frame()["boundary"].any()
+    assert ("the maximum-likelihood refit used for the likelihood-ratio test puts the day variance at zero"
+            in res.note)
+    assert "~0" not in res.note and "reduces to OLS" not in res.note
 
 
 def test_mixed_model_needs_two_days():

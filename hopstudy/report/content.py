@@ -414,7 +414,7 @@ def _mixed_note(df: pd.DataFrame | None) -> str:
     if "n_days" in df.columns:
         parts.append(f"{int(r['n_days'])} days, {int(r['n_obs'])} experiments")
     if "boundary" in df.columns and bool(r["boundary"]):
-        parts.append("the day variance is at the boundary (zero): the mixed model reduces to OLS")
+        parts.append("the day variance is estimated as zero (the edge of its range): the mixed model reduces to OLS")
     if "lrt_p_value" in df.columns and finite(r["lrt_p_value"]):
         parts.append(f"likelihood-ratio test of the day effect p = {P(r['lrt_p_value'])}")
     if "converged" in df.columns and not bool(r["converged"]):

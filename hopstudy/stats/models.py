@@ -166,9 +166,12 @@ def mixed_model_day(df: pd.DataFrame, response: str = "joules_per_jump", day: st
     """Random intercept per day (battery, oil, bed vary by day). REML by default.
 
     MixedLM's known pitfall: when the day variance is near zero the optimum is on the boundary, the
-    Hessian can be singular and the fit may report non-convergence. The result then sets
-    boundary=True (day_variance <= boundary_tol * residual_variance, or statsmodels' own boundary
-    warning), says so in the note and reports how far the fixed effects are from OLS."""
+    Hessian can be singular and the fit may report non-convergence. "At the boundary" means the day
+    variance estimate is zero, the edge of its allowed range (boundary=True when day_variance <=
+    boundary_tol * residual_variance): the note then says the model reduces to OLS and how far the
+    fixed effects are from OLS. statsmodels' own boundary warning alone does not set it (it also fires
+    for a non-positive-definite Hessian with a clearly positive day variance); the note says which fit
+    warned and what the estimate is."""
     import statsmodels.formula.api as smf
 
     data, dropped = _design_frame(df, response, (*factors, day))
@@ -190,13 +193,16 @@ def mixed_model_day(df: pd.DataFrame, response: str = "joules_per_jump", day: st
         return failed("too few observations beyond the fixed effects to separate day and residual variance")
 
     caught: list[str] = []
+    warned_boundary: dict[bool, bool] = {}
 
     def fit(use_reml: bool) -> Any:
         with warnings.catch_warnings(record=True) as seen:
             warnings.simplefilter("always")
             model = smf.mixedlm(formula, data=data, groups=data[day])
             result = model.fit(reml=use_reml)
-        caught.extend(str(w.message).splitlines()[0] for w in seen)
+        messages = [str(w.message).splitlines()[0] for w in seen]
+        caught.extend(messages)
+        warned_boundary[use_reml] = any("boundary" in m.lower() for m in messages)
         return result
 
     try:
@@ -207,8 +213,16 @@ def mixed_model_day(df: pd.DataFrame, response: str = "joules_per_jump", day: st
 
     day_var = max(float(res.cov_re.iloc[0, 0]), 0.0)
     resid_var = float(res.scale)
-    boundary_warned = any("boundary" in w.lower() for w in caught)
-    boundary = day_var <= boundary_tol * resid_var or boundary_warned
+    boundary = day_var <= boundary_tol * resid_var
+    fit_name = "REML" if reml else "ML"
+    if not boundary and warned_boundary.get(reml):
+        notes.insert(0, f"statsmodels warned that the {fit_name} fit may be on the boundary, but its day variance"
+                        f" estimate {day_var:.3g} is not zero ({100 * day_var / (day_var + resid_var):.0f} % of the"
+                        " total variance): the warning comes from an ill-conditioned Hessian, and the standard"
+                        " errors of the variances are unreliable")
+    if reml and not boundary and float(res_ml.cov_re.iloc[0, 0]) <= boundary_tol * float(res_ml.scale):
+        notes.insert(0, "the maximum-likelihood refit used for the likelihood-ratio test puts the day variance at"
+                        " zero (ML estimates variances lower than REML), so that test cannot see the day effect")
     fe = res.fe_params
     ci = res.conf_int().loc[fe.index]
     fixed = pd.DataFrame({
@@ -225,9 +239,9 @@ def mixed_model_day(df: pd.DataFrame, response: str = "joules_per_jump", day: st
     lrt = max(2.0 * (float(res_ml.llf) - float(ols.llf)), 0.0)
     lrt_p = 0.5 * float(sps.chi2.sf(lrt, 1)) if lrt > 0 else 1.0
     if boundary:
-        notes.insert(0, f"day variance {day_var:.3g} is at the boundary (~0 against residual variance "
-                        f"{resid_var:.3g}): the mixed model reduces to OLS (fixed effects differ from OLS by "
-                        f"at most {max_diff:.3g}); standard errors of the variance are unreliable")
+        notes.insert(0, f"day variance estimated as zero (the edge of its range; {day_var:.3g} against residual"
+                        f" variance {resid_var:.3g}): the mixed model reduces to OLS (fixed effects differ from OLS"
+                        f" by at most {max_diff:.3g}); standard errors of the variance are unreliable")
     if not res.converged:
         notes.insert(0, "MixedLM did not report convergence")
     return MixedModelResult(fixed, day_var, resid_var, day_var / (day_var + resid_var), len(data), n_days,
