@@ -124,6 +124,7 @@ def main() -> None:
         truth = write_pot_log(log, "D01-E01", apex_com_m=parametric_apex_com_m(25, 1), seed=1, duration_s=700.0)
         grid = reference_grid(tmp)
         run(hopstudy("sweep", str(grid), "--no-store"), tmp)  # compiled kernels cached before timing
+        shutil.copy(empty, tmp / "warm.duckdb")
         run(hopstudy("ingest", str(log), "--warehouse", str(tmp / "warm.duckdb")), tmp)
 
         n = args.repeat
@@ -150,6 +151,7 @@ def main() -> None:
                    t_ingest <= t_csv) + "   (baseline: pandas.read_csv)")
 
         sweep_db = tmp / "sweep.duckdb"
+        shutil.copy(empty, sweep_db)
         t_sweep = best(hopstudy("sweep", str(grid), "--out", str(tmp / "r.csv"), "--warehouse", str(sweep_db)), tmp, n)
         if args.loop_repeat > 0:
             t_loop = best([sys.executable, "-c", LOOP, str(grid)], tmp, args.loop_repeat)
