@@ -353,6 +353,14 @@ def _excluded(ctx: _Context, raw: _Raw, line_no: int, log_raw: _Raw, log: Charge
     return reason
 
 
+def _fit_points(points: pd.DataFrame, protocol: Protocol, source: str):
+    """The passive-draw fit of the calibration points that are in it (no `excluded_reason`)."""
+    used = points[points["excluded_reason"].isna()]
+    return fit_passive(used["duration_min"], used["charged_mah"], at_duration_min=protocol.experiment.duration_min,
+                       min_points=protocol.passive_draw.min_points,
+                       min_r_squared=protocol.passive_draw.min_r_squared, source=source)
+
+
 def _exclusion(flag: str | None, decision: str | None) -> str | None:
     """Why a calibration point whose charge has this flag and decision is out of the fit (None: it is in)."""
     if flag is None or decision in (None, "unflagged", "accepted"):
@@ -383,11 +391,7 @@ def _passive(ctx: _Context, raw: _Raw) -> FileResult:
             points.at[i, "charger_sha256"] = log_raw.sha256
             points.at[i, "excluded_reason"] = _excluded(ctx, raw, int(row["line_no"]), log_raw, log)
             logs.append((log_raw, log))
-    used = points[points["excluded_reason"].isna()]
-    fit = fit_passive(used["duration_min"], used["charged_mah"],
-                      at_duration_min=protocol.experiment.duration_min,
-                      min_points=protocol.passive_draw.min_points,
-                      min_r_squared=protocol.passive_draw.min_r_squared, source=raw.path)
+    fit = _fit_points(points, protocol, raw.path)
     for log_raw, log in logs:
         if log_raw.path not in ctx.done:
             ctx.done[log_raw.path] = _store_charger(ctx, log_raw, log)
@@ -693,11 +697,7 @@ def refit_passive_naming(wh: Warehouse, charger_sha256: str) -> list[str]:
     for sha256, path in ingest_sql.passive_files_naming(wh, charger_sha256):
         points = ingest_sql.passive_points(wh, sha256)
         points["excluded_reason"] = [_exclusion(f, d) for f, d in zip(points["charge_flag"], points["charge_decision"])]
-        used = points[points["excluded_reason"].isna()]
-        fit = fit_passive(used["duration_min"], used["charged_mah"],
-                          at_duration_min=protocol.experiment.duration_min,
-                          min_points=protocol.passive_draw.min_points,
-                          min_r_squared=protocol.passive_draw.min_r_squared, source=path)
+        fit = _fit_points(points, protocol, path)
         with wh.transaction():
             ingest_sql.retire_passive_rows(wh, sha256)
             ingest_sql.insert_passive(wh, sha256, path, fit.as_dict() | {"protocol_id": protocol.protocol_id}, points)

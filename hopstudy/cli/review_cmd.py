@@ -12,15 +12,22 @@ from hopstudy.cli.common import WarehouseOpt, app, out, with_warehouse
 from hopstudy.errors import HopstudyError
 
 
+def _printed_as_data(view, fmt: str) -> bool:
+    """Print `view` as CSV or JSON records when `fmt` asks for one (True), else leave it to the caller."""
+    if fmt == "csv":
+        typer.echo(view.to_csv(index=False), nl=False)
+    elif fmt == "json":
+        typer.echo(json.dumps(json.loads(view.to_json(orient="records", date_format="iso")), indent=1))
+    else:
+        return False
+    return True
+
+
 def _print_queue(frame, fmt: str) -> None:
     cols = ["position", "jump_id", "decision", "auto_flags", "apex_m", "flight_s", "decided_by", "decided_at",
             "reason"]
     view = frame[cols]
-    if fmt == "csv":
-        typer.echo(view.to_csv(index=False), nl=False)
-        return
-    if fmt == "json":
-        typer.echo(json.dumps(json.loads(view.to_json(orient="records", date_format="iso")), indent=1))
+    if _printed_as_data(view, fmt):
         return
     from rich.table import Table
 
@@ -41,9 +48,7 @@ def _print_charges(frame, fmt: str) -> None:
     cols = ["charger_sha256", "path", "decision", "flag_reason", "counter_mah", "integrated_mah", "decided_by",
             "decided_at", "decision_reason"]
     view = frame[cols]
-    if fmt in ("csv", "json"):
-        typer.echo(view.to_csv(index=False) if fmt == "csv" else
-                   json.dumps(json.loads(view.to_json(orient="records", date_format="iso")), indent=1), nl=fmt == "json")
+    if _printed_as_data(view, fmt):
         return
     for r in view.itertuples(index=False):
         integral = "-" if r.integrated_mah != r.integrated_mah or r.integrated_mah is None else f"{r.integrated_mah:.1f}"
@@ -55,9 +60,7 @@ def _print_charges(frame, fmt: str) -> None:
 def _print_history(frame, fmt: str) -> None:
     cols = ["decision", "decided_by", "decided_at", "method", "reason", "on_current_signal"]
     view = frame[cols]
-    if fmt in ("csv", "json"):
-        typer.echo(view.to_csv(index=False) if fmt == "csv" else
-                   json.dumps(json.loads(view.to_json(orient="records", date_format="iso")), indent=1), nl=fmt == "json")
+    if _printed_as_data(view, fmt):
         return
     for r in view.itertuples(index=False):
         signal = "" if r.on_current_signal else " (on an earlier signal)"
