@@ -9,13 +9,19 @@ from __future__ import annotations
 
 import difflib
 import hashlib
+import math
 import os
 import re
 import stat
 from dataclasses import dataclass, field
+from datetime import datetime
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import pandas as pd
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from hopstudy.protocol import Protocol
 
 from hopstudy import userfiles
 from hopstudy.energy import fit_passive
@@ -27,10 +33,15 @@ from hopstudy.ingest.logview_csv import decode_text, looks_like_logview, read_lo
 from hopstudy.ingest.passive import read_passive
 from hopstudy.ingest.sheet import read_sheet
 from hopstudy.ingest.stringpot import REASONS, parse_header, read_pot_log
-from hopstudy.protocol import Protocol
 from hopstudy.store import ingest_sql
 from hopstudy.store.db import DatabaseError, Warehouse
-from hopstudy.store.plan_sql import load_protocol_json, plan_protocol_id, plan_slots, plan_vs_actual
+from hopstudy.store.plan_sql import (
+    PLAN_VS_ACTUAL_COLUMNS,
+    load_protocol_json,
+    plan_protocol_id,
+    plan_slots,
+    plan_vs_actual_rows,
+)
 
 _ORDER = {"passive": 0, "charger": 1, "pot": 2, "sheet": 3}
 
@@ -189,6 +200,8 @@ def _protocol(ctx: _Context) -> Protocol:
             stored = load_protocol_json(ctx.wh)
         if stored is None:
             raise HopstudyError("no protocol: store a plan first (`hopstudy plan`) or pass the protocol")
+        from hopstudy.protocol import Protocol
+
         ctx.protocol = Protocol.model_validate(stored)
     return ctx.protocol
 
@@ -286,6 +299,7 @@ def _flagged(ctx: _Context) -> tuple[FlaggedCharge, ...]:
 
 
 def _num(value) -> float | None:
+    import pandas as pd
     return None if value is None or pd.isna(value) else float(value)
 
 
@@ -410,10 +424,12 @@ def _passive(ctx: _Context, raw: _Raw) -> FileResult:
 
 def _given(value) -> bool:
     """A filled-in cell (not None, NaN or empty)."""
+    import pandas as pd
     return value is not None and not (isinstance(value, float) and pd.isna(value)) and value != ""
 
 
 def _close(a: float | None, b: float | None) -> bool:
+    import pandas as pd
     if a is None or b is None or pd.isna(a) or pd.isna(b):
         return (a is None or pd.isna(a)) and (b is None or pd.isna(b))
     return abs(float(a) - float(b)) <= 1e-9 * max(1.0, abs(float(a)))
@@ -497,10 +513,12 @@ def _contradiction(row: pd.Series, slot: pd.Series, conditions: dict[str, str]) 
 
 
 def _day(value) -> str:
+    import pandas as pd
     return str(pd.Timestamp(value).date())
 
 
 def _number_key(value) -> float | None:
+    import pandas as pd
     return None if value is None or pd.isna(value) else round(float(value), 6)
 
 
@@ -578,6 +596,7 @@ def _links_changed(ctx: _Context, raw: _Raw, kind: str = "sheet") -> bool:
 
 
 def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
+    import pandas as pd
     done = _unchanged(ctx, raw, "sheet")
     if done and not _links_changed(ctx, raw):
         return done
@@ -745,16 +764,16 @@ def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: s
         for path in ingest_sql.current_paths(wh, "passive"):
             if path not in ctx.done and Path(path).exists():
                 attempt(path, lambda path=path: _ingest_one(ctx, Path(path), "passive"))
-    pva = plan_vs_actual(wh)
-    missing = tuple(pva.loc[pva["status"] == "missing", "experiment_id"]) if not pva.empty else ()
-    unplanned = tuple(pva.loc[pva["status"] == "unplanned", "experiment_id"]) if not pva.empty else ()
-    repeated = pva[pva["status"] == "repeated"] if not pva.empty else pva
-    if len(repeated):
+    pva = [dict(zip(PLAN_VS_ACTUAL_COLUMNS, r)) for r in plan_vs_actual_rows(wh)]
+    missing = tuple(r["experiment_id"] for r in pva if r["status"] == "missing")
+    unplanned = tuple(r["experiment_id"] for r in pva if r["status"] == "unplanned")
+    repeated = [r for r in pva if r["status"] == "repeated"]
+    if repeated:
         ctx.warnings.append("repeated runs (each counted): "
-                            + ", ".join(f"{e} x{n}" for e, n in zip(repeated["experiment_id"], repeated["runs"])))
+                            + ", ".join(f"{r['experiment_id']} x{r['runs']}" for r in repeated))
     changes = describe_changes(before, ingest_sql.experiments_snapshot(wh))
     return IngestReport(tuple(ctx.done.values()), missing, unplanned, tuple(ctx.warnings),
-                        tuple(repeated["experiment_id"]) if len(repeated) else (), changes, _flagged(ctx),
+                        tuple(r["experiment_id"] for r in repeated), changes, _flagged(ctx),
                         tuple(refused.values()))
 
 
@@ -782,25 +801,22 @@ _WATCHED = (("date", "date"), ("starts", "starts"), ("jumps", "jumps"), ("durati
 
 
 def _shown(value) -> str:
-    if value is None or (isinstance(value, float) and pd.isna(value)) or value is pd.NA:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
         return "-"
     if isinstance(value, float):
         return f"{value:.6g}"
-    return str(pd.Timestamp(value).date()) if hasattr(value, "year") else str(value)
+    if isinstance(value, datetime):
+        return str(value.date())
+    return str(value)
 
 
-def describe_changes(before: pd.DataFrame, after: pd.DataFrame) -> tuple[str, ...]:
-    """What an ingest changed in the `experiments` view, experiment by experiment: added and removed runs,
-    changed cells (old -> new), replaced charger or pot logs. A passive-fit change that moves every
-    experiment is said once."""
-    if after.empty and before.empty:
-        return ()
-    key = ["experiment_id", "run"]
-    old = before.set_index(key) if not before.empty else pd.DataFrame(columns=after.columns).set_index(key)
-    new = after.set_index(key) if not after.empty else pd.DataFrame(columns=before.columns).set_index(key)
+def describe_changes(before: dict[tuple[str, int], dict], after: dict[tuple[str, int], dict]) -> tuple[str, ...]:
+    """What an ingest changed in the `experiments` view (two `experiments_snapshot`s), experiment by
+    experiment: added and removed runs, changed cells (old -> new), replaced charger or pot logs. A
+    passive-fit change that moves every experiment is said once."""
     out = []
-    added = [k for k in new.index if k not in old.index]
-    removed = [k for k in old.index if k not in new.index]
+    added = [k for k in after if k not in before]
+    removed = [k for k in before if k not in after]
 
     def runs(keys) -> str:
         return ", ".join(e if r == 1 else f"{e} (run {r})" for e, r in keys)
@@ -809,19 +825,21 @@ def describe_changes(before: pd.DataFrame, after: pd.DataFrame) -> tuple[str, ..
         out.append(f"{len(added)} experiment run(s) added: {runs(added)}")
     if removed:
         out.append(f"{len(removed)} experiment run(s) no longer on any sheet: {runs(removed)}")
-    both = [k for k in new.index if k in old.index]
-    passive_moved = [k for k in both if _shown(old.at[k, "passive_mah"]) != _shown(new.at[k, "passive_mah"])]
-    if len(passive_moved) > 1 and len(passive_moved) == len(both):
+    both = [k for k in after if k in before]
+
+    def moved(k, col) -> bool:
+        return _shown(before[k][col]) != _shown(after[k][col])
+
+    passive_moved = [k for k in both if moved(k, "passive_mah")]
+    skip = {"passive_mah", "joules_per_jump"} if 1 < len(passive_moved) == len(both) else set()
+    if skip:
         out.append(f"passive-draw fit changed: passive mAh of all {len(both)} experiment runs recomputed")
-        skip = {"passive_mah", "joules_per_jump"}
-    else:
-        skip = set()
     for k in both:
-        parts = [f"{label} {_shown(old.at[k, col])} -> {_shown(new.at[k, col])}" for col, label in _WATCHED
-                 if col not in skip and _shown(old.at[k, col]) != _shown(new.at[k, col])]
-        if _shown(old.at[k, "charger_sha256"]) != _shown(new.at[k, "charger_sha256"]):
+        parts = [f"{label} {_shown(before[k][col])} -> {_shown(after[k][col])}" for col, label in _WATCHED
+                 if col not in skip and moved(k, col)]
+        if moved(k, "charger_sha256"):
             parts.append("charger log replaced")
-        if _shown(old.at[k, "pot_sha256"]) != _shown(new.at[k, "pot_sha256"]):
+        if moved(k, "pot_sha256"):
             parts.append("pot log replaced (run `hopstudy jumps`: only jumps whose samples changed go back to"
                          " pending)")
         if parts:

@@ -202,3 +202,28 @@ def test_cli_modules_are_named_for_their_commands():
         found[path.stem.removesuffix("_cmd")] = names
     assert {stem: [stem] for stem in found} == found
     assert sorted(COMMANDS) == sorted(found)
+
+
+def test_ingesting_a_clean_pot_log_needs_neither_pandas_nor_the_kernels(tmp_path):
+    """The common ingest (one clean pot log) runs the whole command in a process that never loads pandas,
+    scipy, statsmodels or numba: a lab re-ingests hundreds of these, and pandas' import alone costs
+    more than the parse."""
+    from hopstudy.pipeline import open_warehouse
+    from hopstudy.synth.potlog import parametric_apex_com_m, write_pot_log
+
+    log = tmp_path / "D01-E01.pot"
+    write_pot_log(log, "D01-E01", apex_com_m=parametric_apex_com_m(3, 1), seed=1, duration_s=30.0)
+    db = tmp_path / "study.duckdb"
+    open_warehouse(db, create=True).close()
+    probe = ("import json, sys\n"
+             "from hopstudy.cli import main\n"
+             "sys.argv = ['hopstudy', 'ingest', sys.argv[1], '--warehouse', sys.argv[2]]\n"
+             "try:\n    main()\nexcept SystemExit as exc:\n    assert not exc.code, exc.code\n"
+             "print(json.dumps(sorted(sys.modules)))")
+    run = subprocess.run([sys.executable, "-c", probe, str(log), str(db)], cwd=tmp_path, capture_output=True,
+                         text=True, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120, check=True)
+    loaded = set(json.loads(run.stdout.splitlines()[-1]))
+    assert "ingested" in run.stdout and "hopstudy.ingest.stringpot" in loaded
+    assert {m.split(".")[0] for m in loaded} & {"pandas", "scipy", "statsmodels", "numba", "matplotlib"} == set()
+    with open_warehouse(db, read_only=True) as wh:
+        assert wh.con.execute("SELECT count(*) FROM pot_samples").fetchone()[0] > 29000

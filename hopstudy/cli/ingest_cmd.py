@@ -43,9 +43,12 @@ def ingest(
     Example: hopstudy ingest raw/2021-03/sheet.csv --raw-root raw   (its logs may lie anywhere under raw/)
     """
     from hopstudy.ingest_stage import ingest_paths
-    from hopstudy.protocol import load_protocol
 
-    proto = load_protocol(protocol) if protocol else None
+    proto = None
+    if protocol:
+        from hopstudy.protocol import load_protocol
+
+        proto = load_protocol(protocol)
     used, report = with_warehouse(warehouse, lambda wh: (wh.path, ingest_paths(
         wh, paths, kind=kind, experiment_id=experiment, protocol=proto, raw_root=raw_root, keep_going=True)), say=False)
     for f in report.files:

@@ -14,9 +14,12 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 from itertools import pairwise
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
+
+if TYPE_CHECKING:
+    import pandas as pd
 import pyarrow as pa
 
 CHARGE, DISCHARGE, MONITOR, WAIT, FINISHED, ERROR = 1, 2, 3, 4, 6, 7
@@ -40,6 +43,7 @@ def int_lists(lengths: np.ndarray, values: np.ndarray, valid: np.ndarray) -> pa.
 def records_frame(line_no: np.ndarray, run: np.ndarray, **columns) -> pd.DataFrame:
     """Records in RECORD_COLUMNS order; a column not given is all missing (NaN or <NA>).
     List columns are Arrow-backed (`int_lists`), so they reach the warehouse without a per-row copy."""
+    import pandas as pd
     n = len(line_no)
     data = {"line_no": np.asarray(line_no, dtype=np.int64), "run": np.asarray(run, dtype=np.int32)}
     for name in RECORD_COLUMNS[2:]:
@@ -288,6 +292,7 @@ class ChargeLog:
 
     def phases_frame(self) -> pd.DataFrame:
         """One row per phase of every run (what `charge_phases` stores)."""
+        import pandas as pd
         rows = [(r.index, p.index, p.mode, p.kind, p.first_line, p.last_line, p.start_line, p.n_records,
                  p.start_time_s, p.end_time_s, p.first_count_mah, p.start_mah, p.end_mah, p.integrated_mah,
                  p.restarted, p.end_voltage_v)

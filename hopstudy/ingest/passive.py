@@ -6,7 +6,10 @@ every bad row is listed at once.
 
 from __future__ import annotations
 
-import pandas as pd
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 from hopstudy.errors import HopstudyError, RowErrors
 from hopstudy.ingest import fields
@@ -18,6 +21,7 @@ PASSIVE_REQUIRED = ("date", "duration_min")
 def read_passive(data: bytes, path: object = "<passive>") -> tuple[pd.DataFrame, int]:
     """Calibration points: date, duration_min, charged_mah (or a charger_log to read it from). Every bad
     row is an error naming its line, all raised together."""
+    import pandas as pd
     bad = RowErrors()
     table = read_table(data, path, bad)
     missing = [c for c in PASSIVE_REQUIRED if c not in table.columns]

@@ -13,8 +13,10 @@ import csv
 import datetime as dt
 import re
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import pandas as pd
+if TYPE_CHECKING:
+    import pandas as pd
 
 from hopstudy.errors import HopstudyError, RowErrors
 from hopstudy.ingest import fields
@@ -132,6 +134,7 @@ def read_sheet(data: bytes, path: object = "<sheet>", bad: RowErrors | None = No
     """Experiment rows (one per run) and the file's line count. Every bad row is an error naming its
     line, all raised together; with `bad` given they are kept there instead (the ingest stage adds its
     own checks of the good rows, so the lab sees every bad row of the sheet at once)."""
+    import pandas as pd
     own = bad is None
     bad = RowErrors() if bad is None else bad
     table = read_table(data, path, bad)

@@ -239,6 +239,12 @@ def read_pot_log(data: bytes, path: object = "<pot log>", experiment_id: str | N
     )
 
 
+def _int64_values(column) -> np.ndarray:
+    """The values of a null-free int64 Arrow array as numpy, read from its buffer (pyarrow's own
+    conversion imports pandas, which a pot-log ingest never needs)."""
+    return np.frombuffer(column.buffers()[1], dtype=np.int64, count=len(column), offset=8 * column.offset)
+
+
 def _clean_body(buf: np.ndarray, ncols: int, per_ms: float) -> tuple[np.ndarray, ...] | None:
     """(seq, t_ms, counts, mode) of a body whose every line is `ncols` plain integers in range, each
     sample consistent with the one before it (the kernels' rules); None for any other body.
@@ -266,7 +272,7 @@ def _clean_body(buf: np.ndarray, ncols: int, per_ms: float) -> tuple[np.ndarray,
         return None
     if table.num_rows != n_lines or any(c.null_count for c in table.columns):
         return None
-    fields = [table.column(k).to_numpy() for k in names]
+    fields = [_int64_values(table.column(k).combine_chunks()) for k in names]
     powers = 10 ** np.arange(1, 11, dtype=np.int64)
     if any(f.min() < 0 for f in fields) or n_digits != sum(
             f.size + int(np.searchsorted(powers, f, side="right").sum()) for f in fields):

@@ -10,10 +10,23 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
+
+if TYPE_CHECKING:
+    import pandas as pd
 import pyarrow as pa
 
 from hopstudy.store.db import Warehouse
+
+
+def _arrow(values, kind: pa.DataType | None = None) -> pa.Array:
+    """An Arrow column from a numpy array (its buffer, no copy) or a list (pyarrow's typed conversions
+    import pandas, which an ingest of a pot log otherwise never needs)."""
+    if isinstance(values, np.ndarray) and values.dtype.kind in "iuf":
+        values = np.ascontiguousarray(values)
+        out = pa.Array.from_buffers(pa.from_numpy_dtype(values.dtype), len(values), [None, pa.py_buffer(values)])
+    else:
+        out = pa.array(values.tolist() if isinstance(values, np.ndarray) else list(values))
+    return out if kind is None or out.type == kind else out.cast(kind)
 
 if TYPE_CHECKING:
     from hopstudy.ingest.stringpot import PotLog
@@ -196,9 +209,9 @@ def insert_damaged(wh: Warehouse, sha256: str, line_no: np.ndarray, reason: list
     if wh.con.execute("SELECT 1 FROM damaged_lines WHERE sha256 = ? LIMIT 1", [sha256]).fetchone():
         return
     table = pa.table({
-        "line_no": pa.array(np.asarray(line_no, dtype=np.int64)),
-        "reason": pa.array(list(reason), pa.string()),
-        "excerpt": pa.array(list(excerpt), pa.string()),
+        "line_no": _arrow(np.asarray(line_no, dtype=np.int64)),
+        "reason": _arrow(reason, pa.string()),
+        "excerpt": _arrow(excerpt, pa.string()),
     })
     with wh.registered("_damaged", table) as con:
         con.execute("INSERT INTO damaged_lines SELECT ?, line_no, reason, excerpt FROM _damaged", [sha256])
@@ -234,22 +247,22 @@ def make_pot_current(wh: Warehouse, sha256: str) -> None:
 def insert_pot_log(wh: Warehouse, sha256: str, path: str, pot: PotLog) -> None:
     """One pot log: its header row, its segments, every sample (Arrow, one INSERT), its gaps."""
     h = pot.header
-    mode = (pa.array(pot.mode) if pot.mode is not None else pa.nulls(pot.n_samples, pa.int16()))
+    mode = (_arrow(pot.mode) if pot.mode is not None else pa.nulls(pot.n_samples, pa.int16()))
     samples = pa.table({
-        "segment": pa.array(pot.segment), "seq": pa.array(pot.seq), "t_ms": pa.array(pot.t_ms),
-        "counts": pa.array(pot.counts), "mode": mode, "line_no": pa.array(pot.line_no),
+        "segment": _arrow(pot.segment), "seq": _arrow(pot.seq), "t_ms": _arrow(pot.t_ms),
+        "counts": _arrow(pot.counts), "mode": mode, "line_no": _arrow(pot.line_no),
     })
     n_seg = pot.segment_offset_s.size if pot.n_samples else 0
     firsts = np.searchsorted(pot.segment, np.arange(n_seg))
     segments = pa.table({
-        "segment": pa.array(np.arange(n_seg, dtype=np.int32)), "offset_s": pa.array(pot.segment_offset_s[:n_seg]),
-        "first_line_no": pa.array(pot.line_no[firsts] if n_seg else np.array([], np.int32)),
-        "n_samples": pa.array(np.diff(np.append(firsts, pot.n_samples)).astype(np.int64)),
+        "segment": _arrow(np.arange(n_seg, dtype=np.int32)), "offset_s": _arrow(pot.segment_offset_s[:n_seg]),
+        "first_line_no": _arrow(pot.line_no[firsts] if n_seg else np.array([], np.int32)),
+        "n_samples": _arrow(np.diff(np.append(firsts, pot.n_samples)).astype(np.int64)),
     })
     gaps = pa.table({
-        "segment": pa.array(pot.gap_segment), "t_before_s": pa.array(pot.gap_t_before_s),
-        "t_after_s": pa.array(pot.gap_t_after_s), "missing_packets": pa.array(pot.gap_missing_packets),
-        "damaged_lines": pa.array(pot.gap_damaged_lines),
+        "segment": _arrow(pot.gap_segment), "t_before_s": _arrow(pot.gap_t_before_s),
+        "t_after_s": _arrow(pot.gap_t_after_s), "missing_packets": _arrow(pot.gap_missing_packets),
+        "damaged_lines": _arrow(pot.gap_damaged_lines),
     })
     con = wh.con
     con.execute(
@@ -398,11 +411,15 @@ def insert_experiments(wh: Warehouse, sha256: str, sheet_path: str, rows: pd.Dat
     _fill_inputs_sha(wh)
 
 
-def experiments_snapshot(wh: Warehouse) -> pd.DataFrame:
-    """The `experiments` view as it stands (to tell what an ingest changed)."""
+def experiments_snapshot(wh: Warehouse) -> dict[tuple[str, int], dict]:
+    """The `experiments` view as it stands, run by run (experiment id, run) -> row (to tell what an ingest
+    changed)."""
     if not wh.has_relation("experiments"):
-        return pd.DataFrame()
-    return wh.query_df("SELECT * FROM experiments ORDER BY experiment_id, run")
+        return {}
+    cur = wh.con.execute("SELECT * FROM experiments ORDER BY experiment_id, run")
+    names = [d[0] for d in cur.description]
+    rows = (dict(zip(names, r)) for r in cur.fetchall())
+    return {(r["experiment_id"], r["run"]): r for r in rows}
 
 
 _OTHER_SHEETS = ("WITH sheets AS (SELECT sha256, min(path) AS path FROM raw_files"
@@ -436,10 +453,6 @@ def conditions_frame(wh: Warehouse, protocol_id: str | None = None) -> pd.DataFr
     if protocol_id is None:
         return wh.query_df("SELECT * FROM conditions")
     return wh.query_df("SELECT * FROM conditions WHERE protocol_id = ?", [protocol_id])
-
-
-def experiments_current(wh: Warehouse) -> pd.DataFrame:
-    return wh.query_df("SELECT * FROM experiments_raw WHERE status = 'current' ORDER BY date, source_sha256, line_no")
 
 
 def raw_file_versions(wh: Warehouse, path: str | None = None) -> pd.DataFrame:

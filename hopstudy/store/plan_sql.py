@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
+from typing import TYPE_CHECKING
 
-import pandas as pd
+if TYPE_CHECKING:
+    import pandas as pd
 
-from hopstudy.protocol import Protocol
+    from hopstudy.protocol import Protocol
+
 from hopstudy.store.db import Warehouse
-from hopstudy.store.ingest_sql import experiments_current
 
 
 def save_protocol(wh: Warehouse, protocol: Protocol, source_path: str | None = None) -> str:
@@ -70,6 +72,7 @@ def plan_dates(wh: Warehouse, plan_id: str) -> dict[int, str]:
 
 def plan_slots(wh: Warehouse, plan_id: str | None = None) -> pd.DataFrame:
     """Slots of one plan (the newest when no id is given), joined with their conditions."""
+    import pandas as pd
     if plan_id is None:
         row = wh.con.execute("SELECT plan_id FROM plans ORDER BY created_at DESC LIMIT 1").fetchone()
         if row is None:
@@ -109,33 +112,48 @@ def plan_protocol_id(wh: Warehouse, plan_id: str) -> str | None:
     return row[0] if row else None
 
 
+PLAN_VS_ACTUAL_COLUMNS = ("experiment_id", "plan_id", "day", "slot", "condition_id", "runs", "first_date", "status")
+
+# A planned slot is missing (no current run), repeated (several), reordered (its place among the day's
+# experiments that ran, in the order they first ran, is not its place in the plan) or ran; a current run
+# of no plan is unplanned (listed in the order the sheets first show it).
+_PLAN_VS_ACTUAL = """
+WITH slots AS (
+    SELECT s.experiment_id, s.plan_id, s.day, s.slot, s.condition_id
+    FROM plan_slots s JOIN conditions c USING (condition_id)
+    WHERE s.plan_id = coalesce($plan_id, (SELECT plan_id FROM plans ORDER BY created_at DESC LIMIT 1))
+), runs AS (
+    SELECT experiment_id, plan_id, condition_id, date,
+           row_number() OVER (ORDER BY date, source_sha256, line_no) AS pos
+    FROM experiments_raw WHERE status = 'current'
+), ran AS (
+    SELECT experiment_id, count(*) AS n, min(date) AS first_date, min(pos) AS first_pos
+    FROM runs WHERE plan_id IS NOT NULL GROUP BY 1
+), placed AS (
+    SELECT s.experiment_id,
+           row_number() OVER (PARTITION BY s.day ORDER BY r.first_pos) AS ran_place,
+           row_number() OVER (PARTITION BY s.day ORDER BY s.slot) AS planned_place
+    FROM slots s JOIN ran r USING (experiment_id)
+)
+SELECT experiment_id, plan_id, day, slot, condition_id, runs, first_date, status FROM (
+    SELECT s.experiment_id, s.plan_id, s.day, s.slot, s.condition_id, coalesce(r.n, 0) AS runs, r.first_date,
+           CASE WHEN r.n IS NULL THEN 'missing' WHEN r.n > 1 THEN 'repeated'
+                WHEN p.ran_place <> p.planned_place THEN 'reordered' ELSE 'ran' END AS status,
+           0 AS part, s.day AS o1, s.slot AS o2
+    FROM slots s LEFT JOIN ran r USING (experiment_id) LEFT JOIN placed p USING (experiment_id)
+    UNION ALL
+    SELECT experiment_id, NULL, NULL, NULL, arg_min(condition_id, pos), count(*), min(date), 'unplanned',
+           1, min(pos), 0
+    FROM runs WHERE plan_id IS NULL GROUP BY experiment_id
+) ORDER BY part, o1, o2"""
+
+
+def plan_vs_actual_rows(wh: Warehouse, plan_id: str | None = None) -> list[tuple]:
+    """Planned slots against the current runs (PLAN_VS_ACTUAL_COLUMNS), one row each: missing, repeated,
+    reordered, ran, or unplanned for a run of no plan."""
+    return wh.con.execute(_PLAN_VS_ACTUAL, {"plan_id": plan_id}).fetchall()
+
+
 def plan_vs_actual(wh: Warehouse, plan_id: str | None = None) -> pd.DataFrame:
-    """Planned slots against the current runs: ran / missing / unplanned / repeated / reordered."""
-    slots = plan_slots(wh, plan_id)
-    runs = experiments_current(wh)
-    cols = ["experiment_id", "plan_id", "day", "slot", "condition_id", "runs", "first_date", "status"]
-    out = []
-    if not slots.empty:
-        ran = runs[runs["plan_id"].notna()] if not runs.empty else runs
-        counts = ran.groupby("experiment_id").size().to_dict() if not ran.empty else {}
-        first = ran.groupby("experiment_id")["date"].min().to_dict() if not ran.empty else {}
-        order = {}
-        if not ran.empty:
-            firsts = ran.sort_values(["date", "source_sha256", "line_no"]).drop_duplicates("experiment_id")
-            order = {e: i for i, e in enumerate(firsts["experiment_id"])}
-        for day, group in slots.groupby("day"):
-            done = group[group["experiment_id"].isin(order)]
-            actual = sorted(done["experiment_id"], key=order.get)
-            planned = list(done.sort_values("slot")["experiment_id"])
-            moved = {a for a, b in zip(actual, planned) if a != b}
-            for _, s in group.iterrows():
-                e = s["experiment_id"]
-                n = int(counts.get(e, 0))
-                status = ("missing" if n == 0 else "repeated" if n > 1 else "reordered" if e in moved else "ran")
-                out.append([e, s["plan_id"], int(day), int(s["slot"]), s["condition_id"], n, first.get(e), status])
-    if not runs.empty:
-        extra = runs[runs["plan_id"].isna()]
-        for e, group in extra.groupby("experiment_id", sort=False):
-            out.append([e, None, None, None, group["condition_id"].iloc[0], len(group), group["date"].min(),
-                        "unplanned"])
-    return pd.DataFrame(out, columns=cols)
+    """`plan_vs_actual_rows` as a DataFrame."""
+    return wh.con.execute(_PLAN_VS_ACTUAL, {"plan_id": plan_id}).df()
