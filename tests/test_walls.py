@@ -187,7 +187,8 @@ def test_commands_start_without_the_heavy_libraries():
 
 
 def test_cli_modules_are_named_for_their_commands():
-    """One module per command, `cli/<command>_cmd.py`, each registered in the lab's order."""
+    """One module per command, `cli/<command>_cmd.py` (a command group such as `record pot` / `record charger`
+    is one command), each registered in the lab's order."""
     from hopstudy.cli import COMMANDS
 
     found = {}
@@ -198,7 +199,7 @@ def test_cli_modules_are_named_for_their_commands():
                 if isinstance(deco, ast.Call) and isinstance(deco.func, ast.Attribute) and deco.func.attr == "command":
                     group = deco.func.value.id if isinstance(deco.func.value, ast.Name) else ""
                     given = deco.args[0].value if deco.args else node.name.replace("_", "-")
-                    names.append("protocol" if group == "protocol_app" else given)
-        found[path.stem.removesuffix("_cmd")] = names
+                    names.append({"protocol_app": "protocol", "record_app": "record"}.get(group, given))
+        found[path.stem.removesuffix("_cmd")] = list(dict.fromkeys(names))  # a group's commands name it once
     assert {stem: [stem] for stem in found} == found
     assert sorted(COMMANDS) == sorted(found)

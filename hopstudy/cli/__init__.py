@@ -7,7 +7,7 @@ import importlib
 
 from hopstudy.cli.common import app, main
 
-COMMANDS = ("plan", "ingest", "jumps", "review", "predict", "sweep", "analyze", "report", "sql", "status", "export",
+COMMANDS = ("plan", "record", "ingest", "jumps", "review", "predict", "sweep", "analyze", "report", "sql", "status", "export",
             "import", "demo", "protocol")
 for _command in COMMANDS:
     importlib.import_module(f"hopstudy.cli.{_command}_cmd")

@@ -139,3 +139,22 @@ def plan_vs_actual(wh: Warehouse, plan_id: str | None = None) -> pd.DataFrame:
             out.append([e, None, None, None, group["condition_id"].iloc[0], len(group), group["date"].min(),
                         "unplanned"])
     return pd.DataFrame(out, columns=cols)
+
+
+def experiment_slot(wh: Warehouse, experiment_id: str) -> dict | None:
+    """Where an experiment sits in the newest plan that holds it: plan, day, the day's date (None for a plan
+    made without dates) and the plan's protocol; None when no stored plan has it."""
+    row = wh.con.execute(
+        "SELECT s.plan_id, s.day, strftime(d.date, '%Y-%m-%d'), p.protocol_id FROM plan_slots s"
+        " JOIN plans p USING (plan_id) LEFT JOIN plan_days d ON d.plan_id = s.plan_id AND d.day = s.day"
+        " WHERE s.experiment_id = ? ORDER BY p.created_at DESC LIMIT 1",
+        [experiment_id],
+    ).fetchone()
+    if row is None:
+        return None
+    return {"plan_id": row[0], "day": int(row[1]), "date": row[2], "protocol_id": row[3]}
+
+
+def planned_experiment_ids(wh: Warehouse) -> list[str]:
+    """Every experiment id of the stored plans (for did-you-mean)."""
+    return [r[0] for r in wh.con.execute("SELECT DISTINCT experiment_id FROM plan_slots ORDER BY 1").fetchall()]
