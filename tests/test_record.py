@@ -135,7 +135,7 @@ def test_a_twelve_minute_log_arrives_byte_identical_and_the_live_jumps_are_hopst
     assert int(summary.group(1).replace(",", "")) == 720000 - 4 * 3 - 2
     assert int(summary.group(2)) == 4 and int(summary.group(3)) == 4 * 3
     assert "stopped by SIGINT" in stdout
-    assert "WARNING jump 4: dropped_packets in its window: redo it" in stdout
+    assert "WARNING jump 4: dropped_packets in its window: redo it" in stdout and "packet(s) dropped" in stdout
     _, found = ingest_and_segment(bench, tmp_path, out)
     assert len(live_jumps) == int(summary.group(4)) == found == 25
     assert live_jumps == [str(k) for k in range(1, 26)]
@@ -280,6 +280,32 @@ def test_the_charger_record_verifies_checksums_live_and_closes_at_the_charge_end
     last_record = [r for r in recorded.split(b"\n") if r.startswith(b"$1;")][-1]
     assert last_record.startswith(b"$1;4;")
     assert re.search(r"charge.txt: \d+ records \(1 damaged\), 95 mAh charged; done after", stdout), stdout
+
+
+def _stream(expected_jumps: int = 25):
+    from hopstudy.record.potstream import PotStream
+    from hopstudy.record.rig import load_rig
+
+    return PotStream("D01-E01", "2021-03-01T10:00:00-05:00", load_rig(RIG), 0.42, expected_jumps)
+
+
+def test_the_column_line_follows_the_board_and_a_torn_first_line_is_kept_as_damage():
+    """Connected mid-line to a board without a mode column: the torn fragment is kept (after the column line,
+    where the reader counts it) and the column line says three fields; a board that sends its own column
+    line gets it written once, where the header needs it."""
+    stream = _stream()
+    received = [b"4,2", b"867\n10,10,2867\n11,11,28", b"68\n12,12,2869\n"]
+    written = b"".join(stream.feed(chunk) for chunk in received)
+    log = read_pot_log(written)
+    assert written.endswith(b"# rig: example (" + str(RIG).encode() + b")\nseq,t_ms,counts\n4,2867\n10,10,2867\n"
+                            b"11,11,2868\n12,12,2869\n")
+    assert (log.n_samples, log.lines_damaged, log.header.has_mode) == (3, 1, False)
+    assert stream.finish() == b""
+    own = _stream()
+    written = own.feed(b"seq,t_ms,counts,mode\n0,0,2867,0\n") + own.feed(b"1,1,2867,0\n")
+    assert written.count(b"seq,t_ms,counts,mode\n") == 1 and read_pot_log(written).n_samples == 2
+    silent = _stream()
+    assert silent.feed(b"") == b"" and read_pot_log(silent.finish()).n_samples == 0
 
 
 def test_record_needs_a_rig_and_a_planned_experiment(bench, tmp_path):

@@ -175,8 +175,8 @@ class PotStream:
         warnings = []
         reboots = max(log.n_segments - 1, 0)
         for k in range(self._seen_gaps, int(log.gap_missing_packets.size)):
-            what = "damaged line(s)" if log.gap_damaged_lines[k] else "dropped packet(s)"
-            warnings.append(f"t={log.gap_t_before_s[k]:.1f} s: {int(log.gap_missing_packets[k])} {what}")
+            what = "lost in damaged line(s)" if log.gap_damaged_lines[k] else "dropped"
+            warnings.append(f"t={log.gap_t_before_s[k]:.1f} s: {int(log.gap_missing_packets[k])} packet(s) {what}")
         if reboots > self._seen_reboots:
             warnings.append(f"t={t_end:.1f} s: the board rebooted (seq and t_ms restarted); redo the jump in"
                             " progress")

@@ -67,7 +67,7 @@ def record_pot(plan: BenchPlan, rig: Rig, port: str, out: Path, *, baud: int = 1
     max_s = 60.0 * (max_minutes if max_minutes is not None else default_max_minutes(plan))
     stream = PotStream(plan.experiment_id, started_now(), rig, plan.start_mark_m,
                        expected if stop_at_jumps else 10**9)
-    view = PotView(console or Console(), stream, port, str(out), max_s)
+    view = PotView(console or Console(), stream, port, str(out), max_s, 60.0 * plan.duration_min)
     try:
         ended = record_stream(stream, port, baud, out, max_s=max_s, view=view)
     finally:

@@ -56,9 +56,9 @@ class _View:
 
 
 class PotView(_View):
-    def __init__(self, console: Console, stream: PotStream, port: str, out: str, max_s: float):
+    def __init__(self, console: Console, stream: PotStream, port: str, out: str, max_s: float, duration_s: float):
         super().__init__(console, f"hopstudy record pot · {stream.experiment_id}")
-        self.stream, self.port, self.out, self.max_s = stream, port, out, max_s
+        self.stream, self.port, self.out, self.max_s, self.duration_s = stream, port, out, max_s, duration_s
         self._shown = 0
 
     def __call__(self, elapsed_s: float, analysed: bool) -> None:
@@ -74,8 +74,8 @@ class PotView(_View):
         com = self.stream.current_com_m()
         lines = [
             Text(f"{self.port} -> {self.out}"),
-            Text(f"elapsed {_clock(elapsed_s)}   remaining {_clock(self.max_s - elapsed_s)}   board clock"
-                 f" {live.board_s:.1f} s"),
+            Text(f"elapsed {_clock(elapsed_s)}   remaining {_clock(self.duration_s - elapsed_s)} of the protocol's"
+                 f" {_clock(self.duration_s)}   time limit {_clock(self.max_s)}   board clock {live.board_s:.1f} s"),
             Text(f"samples {live.samples:,}   damaged lines {live.damaged_lines}   dropped packets"
                  f" {live.dropped_packets}   reboots {live.reboots}",
                  style="bold red" if live.dropped_packets or live.reboots else ""),
