@@ -154,8 +154,8 @@ def test_recording_stops_once_the_protocols_jumps_are_done(bench, tmp_path):
     assert re.search(r"4 jumps found \(4 expected\); done after", stdout), stdout
     got = body(out.read_bytes())
     assert 0 < len(got) < len(body(log.read_bytes())) and body(log.read_bytes()).startswith(got)
-    segmentation_end_s = read_pot_log(out.read_bytes()).t_s[-1]
-    assert segmentation_end_s < 60.0
+    assert read_pot_log(out.read_bytes()).t_s[-1] < 60.0
+    assert ingest_and_segment(bench, tmp_path, out)[1] == 4
 
 
 def interrupted(tmp_path: Path, bench: Path, sig: int, *, at_player: bool = False):
@@ -185,10 +185,11 @@ def interrupted(tmp_path: Path, bench: Path, sig: int, *, at_player: bool = Fals
     return rec.returncode, stdout, stderr, port
 
 
-def test_sigint_mid_stream_leaves_a_complete_ingestible_file(bench, tmp_path):
-    rc, stdout, stderr, _ = interrupted(tmp_path, bench, signal.SIGINT)
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_sigint_mid_stream_leaves_a_complete_ingestible_file(bench, tmp_path, sig):
+    rc, stdout, stderr, _ = interrupted(tmp_path, bench, sig)
     assert rc == 0, stderr
-    assert re.search(r"D01-E01.log: [\d,]+ lines \(0 damaged\).*; stopped by SIGINT after", stdout), stdout
+    assert re.search(rf"D01-E01.log: [\d,]+ lines \(0 damaged\).*; stopped by {sig.name} after", stdout), stdout
 
 
 def test_kill_9_mid_stream_keeps_every_complete_line(bench, tmp_path):
