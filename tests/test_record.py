@@ -309,6 +309,31 @@ def test_the_column_line_follows_the_board_and_a_torn_first_line_is_kept_as_dama
     assert silent.feed(b"") == b"" and read_pot_log(silent.finish()).n_samples == 0
 
 
+def test_the_sheet_row_of_the_plans_run_sheet_gets_its_log_paths_in_place(bench, tmp_path):
+    """The plan's run-sheet CSV already has a row per slot: the recorded paths go into that row's empty
+    cells, every other line stays byte for byte; a row naming other logs is refused and left alone."""
+    from hopstudy.errors import HopstudyError
+    from hopstudy.record.bench import BenchPlan
+    from hopstudy.record.session import append_sheet_row
+
+    run_sheet = next((bench / "reports" / "run-sheets").glob("*-run-sheet.csv"))
+    sheet = tmp_path / "raw" / "2021-03-01" / "sheet.csv"
+    sheet.parent.mkdir(parents=True)
+    shutil.copy(run_sheet, sheet)
+    before = sheet.read_bytes().split(b"\n")
+    plan = BenchPlan("D01-E02", "P", "2021-03-01", 25, 12.0, 0.42)
+    append_sheet_row(sheet, plan, sheet.parent / "charger" / "D01-E02.txt", None)
+    after = sheet.read_bytes().split(b"\n")
+    changed = [i for i, (a, b) in enumerate(zip(before, after)) if a != b]
+    assert len(after) == len(before) and changed == [2]
+    assert after[2].startswith(b"D01-E02,2021-03-01,,charger/D01-E02.txt,,,,,,,,1,2,")
+    assert after[2].split(b",")[11:] == before[2].split(b",")[11:]
+    with pytest.raises(HopstudyError, match=r"sheet.csv:3: the row of D01-E02 already names other logs"
+                                            r" \(charger_log is 'charger/D01-E02.txt'\); nothing changed"):
+        append_sheet_row(sheet, plan, sheet.parent / "charger" / "again.txt", None)
+    assert sheet.read_bytes().split(b"\n") == after
+
+
 def test_record_needs_a_rig_and_a_planned_experiment(bench, tmp_path):
     res = run_cli("record", "pot", "--port", "/dev/null", "--experiment", "D01-E01", cwd=bench)
     assert res.returncode == 1 and "no rig calibration: give --rig FILE or --counts-per-m" in res.stderr

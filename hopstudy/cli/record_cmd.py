@@ -144,6 +144,6 @@ def charger(
     if sheet is not None:
         pot = pot_log or Path("raw") / plan.date / "pot" / f"{experiment}.log"
         row = append_sheet_row(sheet, plan, target, pot if pot.exists() else None)
-        err.print(f"{sheet}: appended {row}", markup=False)
+        err.print(f"{sheet}: the experiment's row is now {row}", markup=False)
     if not result.ended.ok:
         raise HopstudyError(f"{result.ended.detail}; the file is closed and complete up to there")

@@ -94,41 +94,64 @@ def record_charger(plan: BenchPlan, port: str, out: Path, *, baud: int = 115200,
     return ChargerRecording(out, ended, live.records, live.damaged, live.charged_mah)
 
 
-def append_sheet_row(sheet: Path, plan: BenchPlan, charger_log: Path | None, pot_log: Path | None) -> str:
-    """Append the experiment's row to the day's sheet (made with the full header when missing): id, date and
-    the log paths relative to the sheet filled in, what the experimenter types left empty. A sheet that
-    already has a row for the experiment is left alone (an error)."""
+def _csv_line(values: list[str]) -> str:
     import csv
     import io
+
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow(values)
+    return buf.getvalue()
+
+
+def append_sheet_row(sheet: Path, plan: BenchPlan, charger_log: Path | None, pot_log: Path | None) -> str:
+    """Put the recorded log paths (relative to the sheet) into the day's sheet: a new row (id, date, paths;
+    what the experimenter types left empty) appended, or, when the sheet already has the experiment's row
+    (the plan's run-sheet CSV has one per slot), its empty `charger_log` / `pot_log` cells filled in place,
+    every other byte kept. A missing sheet is made with the sheet's columns; a row whose paths are already
+    filled with other files is an error (nothing is overwritten)."""
     import os
 
     from hopstudy.errors import HopstudyError
     from hopstudy.ingest.sheet import read_table
 
-    columns = ["experiment_id", "date", "charged_mah", "charger_log", "pot_log", "starts", "jumps",
-               "duration_min", "rail_ok", "oiled", "notes"]
-    prefix = b""
-    if sheet.exists():
-        data = sheet.read_bytes()
-        table = read_table(data, sheet)
-        if any(row.get("experiment_id") == plan.experiment_id for _, row in table.rows):
-            raise HopstudyError(f"{sheet}: already has a row for {plan.experiment_id}; fill in its log paths there")
-        columns = list(table.columns)
-        missing = [c for c in ("experiment_id", "date", "charger_log", "pot_log") if c not in columns]
-        if missing:
-            raise HopstudyError(f"{sheet}: has no column {', '.join(missing)} for the recorded row")
-        prefix = b"" if not data or data.endswith(b"\n") else b"\n"
-    else:
-        sheet.parent.mkdir(parents=True, exist_ok=True)
-        prefix = (",".join(columns) + "\n").encode()
-
     def relative(path: Path | None) -> str:
         return "" if path is None else os.path.relpath(path.resolve(), sheet.resolve().parent)
 
-    values = {"experiment_id": plan.experiment_id, "date": plan.date, "charger_log": relative(charger_log),
-              "pot_log": relative(pot_log)}
-    buf = io.StringIO()
-    csv.writer(buf, lineterminator="\n").writerow([values.get(c, "") for c in columns])
-    with open(sheet, "ab") as f:
-        f.write(prefix + buf.getvalue().encode("utf-8"))
-    return buf.getvalue().strip()
+    paths = {"charger_log": relative(charger_log), "pot_log": relative(pot_log)}
+    if not sheet.exists():
+        columns = ["experiment_id", "date", "charged_mah", "charger_log", "pot_log", "starts", "jumps",
+                   "duration_min", "rail_ok", "oiled", "notes"]
+        row = _csv_line([{"experiment_id": plan.experiment_id, "date": plan.date, **paths}.get(c, "")
+                         for c in columns])
+        sheet.parent.mkdir(parents=True, exist_ok=True)
+        sheet.write_text(_csv_line(columns) + row, encoding="utf-8")
+        return row.strip()
+    data = sheet.read_bytes()
+    table = read_table(data, sheet)
+    columns = list(table.columns)
+    missing = [c for c in ("experiment_id", "date", "charger_log", "pot_log") if c not in columns]
+    if missing:
+        raise HopstudyError(f"{sheet}: has no column {', '.join(missing)} for the recorded logs")
+    existing = [(line, row) for line, row in table.rows if row.get("experiment_id") == plan.experiment_id]
+    if not existing:
+        row = _csv_line([{"experiment_id": plan.experiment_id, "date": plan.date, **paths}.get(c, "")
+                         for c in columns])
+        with open(sheet, "ab") as f:
+            f.write((b"" if data.endswith(b"\n") else b"\n") + row.encode("utf-8"))
+        return row.strip()
+    line_no, row = existing[0]
+    clash = [f"{k} is {row[k]!r}" for k, v in paths.items() if v and row.get(k, "").strip() not in ("", v)]
+    if clash:
+        raise HopstudyError(f"{sheet}:{line_no}: the row of {plan.experiment_id} already names other logs"
+                            f" ({'; '.join(clash)}); nothing changed")
+    filled = {**row, **{k: v for k, v in paths.items() if v}}
+    if not filled.get("date", "").strip():
+        filled["date"] = plan.date
+    lines = data.decode("utf-8-sig" if data.startswith(b"\xef\xbb\xbf") else "utf-8").split("\n")
+    ending = "\r" if lines[line_no - 1].endswith("\r") else ""
+    lines[line_no - 1] = _csv_line([filled.get(c, "") for c in columns]).rstrip("\n") + ending
+    text = ("\ufeff" if data.startswith(b"\xef\xbb\xbf") else "") + "\n".join(lines)
+    tmp = sheet.with_name(sheet.name + ".tmp")
+    tmp.write_bytes(text.encode("utf-8"))
+    os.replace(tmp, sheet)
+    return lines[line_no - 1].strip()
