@@ -1,6 +1,6 @@
 """The whole pipeline on a synthetic study, from nothing to a finished report, in one call.
 
-`run_demo` plans the paper's study, writes a synthetic study from the plan in the real raw formats
+`run_demo` plans the paper's study (or any protocol given), writes a synthetic study from the plan in the real raw formats
 (sheet, charger logs, passive-draw calibration, string-pot logs with damage) under
 `raw/demo/<seed>/`, ingests it, segments the jumps and reviews them automatically (unflagged jumps
 accepted, flagged ones rejected with their flags as the reason, both recorded as decided by
@@ -8,8 +8,9 @@ accepted, flagged ones rejected with their flags as the reason, both recorded as
 writes the report.
 
 Re-running starts fresh: the demo's own folder `raw/demo/<seed>/`, its warehouse (default
-`warehouse/demo-<seed>.duckdb`) and its report are rebuilt. A warehouse the demo did not create is
-never overwritten.
+`warehouse/demo-<seed>.duckdb`) and its report are rebuilt (another protocol's demo goes to
+`raw/demo/<study name>/<seed>/`, `warehouse/demo-<study name>-<seed>.duckdb`). A warehouse the
+demo did not create is never overwritten.
 """
 
 from __future__ import annotations
@@ -92,19 +93,54 @@ class DemoResult:
     savings: pd.DataFrame = field(repr=False)
     timings_s: dict[str, float] = field(default_factory=dict)
     summary: tuple[str, ...] = ()
+    protocol_path: Path | None = None
 
 
-def find_protocol(workdir: Path) -> Path:
-    """The paper's protocol file: under the working directory's `protocols/`, else beside the package."""
+def find_protocol(workdir: Path, name: str | Path = PROTOCOL_NAME) -> Path:
+    """A protocol file: `name` as a path if it is one, else under the working directory's `protocols/`,
+    else among the protocols shipped beside the package (the paper's by default)."""
     import hopstudy
 
-    candidates = [workdir / "protocols" / PROTOCOL_NAME, Path.cwd() / "protocols" / PROTOCOL_NAME,
-                  Path(hopstudy.__file__).resolve().parent.parent / "protocols" / PROTOCOL_NAME,
-                  Path(hopstudy.__file__).resolve().parent / "data" / PROTOCOL_NAME]
+    given = Path(name)
+    candidates = [given, workdir / given] if given.name != str(given) or given.is_file() else []
+    candidates += [workdir / "protocols" / given.name, Path.cwd() / "protocols" / given.name,
+                   Path(hopstudy.__file__).resolve().parent.parent / "protocols" / given.name,
+                   Path(hopstudy.__file__).resolve().parent / "data" / given.name]
     for c in candidates:
         if c.is_file():
             return c
-    raise HopstudyError(f"{PROTOCOL_NAME}: not found under ./protocols or beside the hopstudy package")
+    raise HopstudyError(f"{name}: not found (as a path, under ./protocols or beside the hopstudy package)")
+
+
+def _is_paper(protocol_path: Path) -> bool:
+    return protocol_path.name == PROTOCOL_NAME
+
+
+def shape_for(protocol, size: str) -> DemoSize:
+    """The plan and pot-log shape for a protocol other than the paper's: a day holds every condition
+    once (at most 12 experiments), enough days for the protocol's minimum per condition (2 each for
+    'small') with a quarter more slots for extra controls, a pot log for every experiment whose length
+    scales with the protocol's jumps (the paper's 25 jumps: 215 s), and a small sweep."""
+    import math
+
+    from hopstudy.plan import make_plan
+
+    n = len(protocol.conditions())
+    min_per = protocol.schedule.min_experiments_per_condition if size == "full" else \
+        min(2, protocol.schedule.min_experiments_per_condition)
+    per_day = max(2, min(12, n))
+    days = max(2, math.ceil(1.25 * n * min_per / per_day))
+    last = None
+    for extra in range(12):
+        try:
+            make_plan(protocol, days + extra, per_day, "auto", 0, per_condition=min_per)
+        except HopstudyError as exc:
+            last = exc
+            continue
+        return DemoSize(days=days + extra, per_day=per_day, min_per_condition=min_per,
+                        pot_duration_s=max(40.0, 215.0 * protocol.experiment.jumps / 25), pot_every=1,
+                        sweep_ad_step_kg_per_s=0.0, sweep_ground_scalings=1)
+    raise HopstudyError(f"demo: no plan of {per_day} experiments a day fits protocol {protocol.protocol_id}: {last}")
 
 
 def _usable(path: Path, what: str) -> Path:
@@ -118,12 +154,14 @@ def _usable(path: Path, what: str) -> Path:
     return userfiles.resolved(path)
 
 
-def _prepare(workdir: Path, warehouse: Path | None, seed: int) -> tuple[Path, Path]:
-    """Clear the demo's previous output (its raw folder and its own warehouse) and return both paths."""
+def _prepare(workdir: Path, warehouse: Path | None, seed: int, study: str | None = None) -> tuple[Path, Path]:
+    """Clear the demo's previous output (its raw folder and its own warehouse) and return both paths;
+    `study` names another protocol's demo (its own folder and warehouse)."""
     from hopstudy.pipeline import check_not_in_raw
 
-    raw_dir = workdir / "raw" / "demo" / str(seed)
-    wh_path = Path(warehouse) if warehouse is not None else workdir / "warehouse" / f"demo-{seed}.duckdb"
+    raw_dir = workdir / "raw" / "demo" / str(seed) if study is None else workdir / "raw" / "demo" / study / str(seed)
+    stem = f"demo-{seed}" if study is None else f"demo-{study}-{seed}"
+    wh_path = Path(warehouse) if warehouse is not None else workdir / "warehouse" / f"{stem}.duckdb"
     if not wh_path.is_absolute():
         wh_path = workdir / wh_path
     _usable(wh_path, "warehouse")
@@ -202,9 +240,29 @@ def _note_unplanned(sheet: Path, experiment_id: str) -> None:
         w.writerows(rows)
 
 
-def sweep_grid(size: DemoSize) -> pd.DataFrame:
-    """A modest Figure 2 sweep: every foot and stiffness of the paper's grid, fewer AD steps."""
+def design_sweep_grid(protocol) -> pd.DataFrame:
+    """A sweep over the protocol's own feet and stiffnesses: CE and AD coefficients from the smallest
+    to twice the largest of the design, on the bed's ground and on the default ground."""
+    import numpy as np
     import pandas as pd
+
+    conditions = protocol.conditions()
+    ads = [c.ad_coefficient_kg_per_s for c in conditions if c.controller == "AD"]
+    coefficients = [0.0, *np.linspace(min(ads), 2 * max(ads), 5).round(2)] if ads else [0.0]
+    scales = list(dict.fromkeys([protocol.bed.ground_scales, (1.0, 1.0)]))
+    cells = sorted({(c.foot_radius_m, c.extension_stiffness_n_per_m) for c in conditions})
+    return pd.DataFrame([{"foot_radius_m": f, "extension_stiffness_n_per_m": k, "ad_coefficient_kg_per_s": a,
+                          "kg_scale": kg, "bg_scale": bg}
+                         for kg, bg in scales for f, k in cells for a in coefficients])
+
+
+def sweep_grid(size: DemoSize, protocol=None) -> pd.DataFrame:
+    """A modest Figure 2 sweep: every foot and stiffness of the paper's grid, fewer AD steps; for
+    another protocol (`size.sweep_ad_step_kg_per_s` 0), the sweep of its own design."""
+    import pandas as pd
+
+    if size.sweep_ad_step_kg_per_s <= 0 and protocol is not None:
+        return design_sweep_grid(protocol)
 
     from hopstudy.sim.sweep import FIGURE2_GROUND_SCALES, figure2_grid
 
@@ -265,7 +323,8 @@ def _review(wh) -> tuple[int, int]:
     return accepted.n_accepted, rejected
 
 
-def _summary(result_tables: dict[str, pd.DataFrame]) -> tuple[pd.DataFrame, tuple[str, ...]]:
+def _summary(result_tables: dict[str, pd.DataFrame], verdicts: tuple[str, ...] = ()) -> tuple[pd.DataFrame,
+                                                                                               tuple[str, ...]]:
     import pandas as pd
 
     t4 = result_tables.get("table4_savings")
@@ -278,23 +337,18 @@ def _summary(result_tables: dict[str, pd.DataFrame]) -> tuple[pd.DataFrame, tupl
               if pd.notna(getattr(r, "ci_low_pct", None)) else "")
         lines.append(f"foot {r.foot_radius_m * 1000:.0f} mm, {r.extension_stiffness_n_per_m:.0f} N/m: "
                      f"CE {r.mean_ce:.1f} J, AD {r.mean_ad:.1f} J per jump, savings {r.savings_pct:.1f} %{ci}")
-    t1 = result_tables.get("table1_anova")
-    if t1 is not None and not t1.empty and t1["p_value"].notna().any():
-        lines.append(f"AD coefficient ANOVA (Table 1): p = {t1['p_value'].min():.2f} to {t1['p_value'].max():.2f}")
-    h = result_tables.get("heights_vs_ce")
-    if h is not None and not h.empty:
-        d = h["diff_mm"].dropna()
-        lines.append(f"apex height AD - CE: {d.min():+.1f} to {d.max():+.1f} mm" if len(d)
-                     else "apex height AD - CE: no comparison possible (too few accepted jumps per condition)")
+    lines.extend(verdicts)
     cols = [c for c in ("foot_radius_m", "extension_stiffness_n_per_m", "mean_ce", "mean_ad", "savings_pct",
                         "ci_low_pct", "ci_high_pct") if c in t4.columns]
     return t4[cols], tuple(lines)
 
 
 def run_demo(workdir: str | Path = ".", warehouse: str | Path | None = None, seed: int = DEFAULT_SEED,
-             size: str = "full", progress: bool = True, formats: tuple[str, ...] = ("html", "pdf")) -> DemoResult:
+             size: str = "full", progress: bool = True, formats: tuple[str, ...] = ("html", "pdf"),
+             protocol: str | Path | None = None) -> DemoResult:
     """Plan, synthesise, ingest, segment, review, predict, analyse and report a study; returns where
     it all went and the key numbers. `size='small'` runs 48 experiments with 8 pot logs (for tests).
+    `protocol` (a file) runs the demo on that protocol instead of the paper's, planned by `shape_for`.
 
     Every step is the stage function its command calls (`hopstudy plan`, `ingest`, `jumps`, `review
     --accept-unflagged` and `--reject`, `predict`, `sweep`, `analyze`, `report`), in that order, on a
@@ -312,20 +366,24 @@ def run_demo(workdir: str | Path = ".", warehouse: str | Path | None = None, see
 
     if size not in SIZES:
         raise HopstudyError(f"demo: size must be 'full' or 'small', not {size!r}")
-    shape = FULL if size == "full" else SMALL
     work = _usable(Path(workdir), "folder")
     steps = _Steps(progress)
-    protocol_path = find_protocol(work)
-    protocol = load_protocol(protocol_path)
+    protocol_path = find_protocol(work, protocol if protocol is not None else PROTOCOL_NAME)
+    paper = _is_paper(protocol_path)
+    study = load_protocol(protocol_path)
+    shape = (FULL if size == "full" else SMALL) if paper else shape_for(study, size)
     if shape.min_per_condition is not None:
-        schedule = protocol.schedule.model_copy(update={"min_experiments_per_condition": shape.min_per_condition})
-        protocol = protocol.model_copy(update={"schedule": schedule})
-    raw_dir, wh_path = _prepare(work, Path(warehouse) if warehouse is not None else None, seed)
+        schedule = study.schedule.model_copy(update={"min_experiments_per_condition": shape.min_per_condition})
+        study = study.model_copy(update={"schedule": schedule})
+    protocol = study
+    raw_dir, wh_path = _prepare(work, Path(warehouse) if warehouse is not None else None, seed,
+                                None if paper else protocol.study.name)
+    stem = f"demo-{seed}" if paper else f"demo-{protocol.study.name}-{seed}"
 
     with open_warehouse(wh_path, create=True) as wh:
         with steps.step("plan", f"Plan {shape.days} days x {shape.per_day} experiments (seed {seed})") as note:
             planned = plan_study(wh, protocol, shape.days, shape.per_day, "auto", seed,
-                                 out_dir=work / "reports" / "run-sheets" / f"demo-{seed}", source_path=protocol_path)
+                                 out_dir=work / "reports" / "run-sheets" / stem, source_path=protocol_path)
             plan = planned.plan
             note(f"{len(plan.slots)} experiments, {len(protocol.conditions())} conditions")
         with steps.step("synth", f"Write the synthetic study to {raw_dir.relative_to(work)}") as note:
@@ -345,21 +403,22 @@ def run_demo(workdir: str | Path = ".", warehouse: str | Path | None = None, see
         with steps.step("review", f"Review the jumps automatically (as '{DEMO_BY}')") as note:
             n_acc, n_rej = _review(wh)
             note(f"{n_acc} accepted, {n_rej} rejected")
-        with steps.step("predict", "Simulate the protocol's conditions and a Figure 2 sweep") as note:
+        with steps.step("predict", "Simulate the protocol's conditions and a sweep") as note:
             pred = predict_study(wh, protocol, protocol_path, mode="paper", progress=False)
-            grid = sweep_grid(shape)
-            sweep_file(wh, grid, mode="paper", progress=False, sweep_name="figure2")
+            grid = sweep_grid(shape, protocol)
+            sweep_file(wh, grid, mode="paper", progress=False, sweep_name="figure2" if paper else "design")
             note(f"{len(pred.predictions)} conditions, {len(grid)} sweep points; offsets "
                  + ", ".join(f"{k:.0f} N/m {v:+.1f} J" for k, v in sorted(pred.calibration_offsets_j.items())))
-        with steps.step("analyze", "Analyse (tables 1-5, heights, models, power)") as note:
+        with steps.step("analyze", "Analyse (the planned tables, heights, models, power)") as note:
             analysis = analyze(wh)
             note(f"{analysis.n_experiments_used} experiments, {analysis.n_jumps_used} jumps")
         with steps.step("report", "Write the report") as note:
-            report = build_report(wh, formats=formats, out_dir=work / "reports", stem=f"demo-{seed}-report")
+            report = build_report(wh, formats=formats, out_dir=work / "reports", stem=f"{stem}-report")
             note(", ".join(p.name for p in report.paths))
         counts = report_sql.demo_counts(wh)
-    savings, lines = _summary(dict(analysis.tables))
+    savings, lines = _summary(dict(analysis.tables), report.verdicts)
     return DemoResult(workdir=work, warehouse=wh_path, raw_dir=raw_dir, report_html=report.html,
                       report_pdf=report.pdf, plan_id=plan.plan_id, n_experiments=counts["experiments"],
                       n_raw_files=counts["raw_files"], n_jumps=counts["jumps"], n_accepted=counts["accepted"],
-                      n_rejected=counts["rejected"], savings=savings, timings_s=dict(steps.timings), summary=lines)
+                      n_rejected=counts["rejected"], savings=savings, timings_s=dict(steps.timings), summary=lines,
+                      protocol_path=protocol_path)

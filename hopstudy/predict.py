@@ -101,6 +101,9 @@ def predict_protocol(wh: Warehouse | None, protocol, mode: str = "paper", progre
     condition_id, the grid columns, the results and run_id."""
     conditions = protocol.conditions() if hasattr(protocol, "conditions") else protocol
     grid = protocol_grid(conditions)
+    bed = getattr(protocol, "bed", None)
+    if bed is not None:
+        grid["kg_scale"], grid["bg_scale"] = bed.ground_scales
     results = run_sweep(grid, mode=mode, dask_address=dask_address, progress=progress, detail=True)
     run_id = new_run_id("predict")
     name = getattr(protocol, "protocol_id", None) or getattr(protocol, "name", None) or "protocol"
@@ -130,7 +133,8 @@ def example_points(protocol: Protocol) -> tuple[SimPoint, SimPoint]:
     ad = sorted({c.ad_coefficient_kg_per_s for c in conditions if c.controller == "AD"})
     if not ad:
         raise HopstudyError(f"protocol {protocol.protocol_id}: no AD condition to draw an example jump of")
-    return SimPoint(foot, k, 0.0), SimPoint(foot, k, ad[len(ad) // 2])
+    kg, bg = protocol.bed.ground_scales
+    return SimPoint(foot, k, 0.0, kg, bg), SimPoint(foot, k, ad[len(ad) // 2], kg, bg)
 
 
 def store_example_jumps(wh: Warehouse, run_id: str, protocol: Protocol, mode: str = "paper") -> int:
@@ -138,12 +142,13 @@ def store_example_jumps(wh: Warehouse, run_id: str, protocol: Protocol, mode: st
     depths and foot speeds their stances reach, and store them under the prediction run `run_id`;
     returns the number of trajectory samples stored."""
     ce_point, ad_point = example_points(protocol)
+    kg, bg = protocol.bed.ground_scales
     ce = trajectory(ce_point, mode=mode, every_s=TRAJECTORY_EVERY_S)
     ad = trajectory(ad_point, mode=mode, every_s=TRAJECTORY_EVERY_S)
     stance = [t[t["phase"] == "stance"] for t in (ce, ad)]
     depth_max = max(0.01, 1.1 * max(float(-s["x_f_m"].min()) for s in stance))
     speed_max = max(0.2, 1.05 * max(float(-s["v_f_m_per_s"].min()) for s in stance))
-    x_f, v_f, power = ground_power_grid(ce_point.foot_radius_m, depth_max, speed_max)
+    x_f, v_f, power = ground_power_grid(ce_point.foot_radius_m, depth_max, speed_max, kg_scale=kg, bg_scale=bg)
     jumps = [(controller, point, traj) for controller, point, traj in (("CE", ce_point, ce), ("AD", ad_point, ad))]
     return sim_sql.save_example_jumps(wh, run_id, mode, SIMULATOR_VERSION, TRAJECTORY_EVERY_S, jumps,
                                       (x_f, v_f, power))

@@ -196,6 +196,15 @@ class Bed(_Strict):
     box_width_m: PositiveFloat
     wall_height_m: PositiveFloat | None = None
     volume_fraction_range: list[Annotated[float, Field(gt=0, lt=1)]] | None = None
+    # The simulator's ground for this medium: its stiffness k_g and damping d_g as multiples of the
+    # default (poppy-seed) ground; absent means the default ground.
+    kg_scale: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)] | None = None
+    bg_scale: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)] | None = None
+
+    @property
+    def ground_scales(self) -> tuple[float, float]:
+        """(kg_scale, bg_scale) for the simulator, 1 where the protocol gives none."""
+        return (1.0 if self.kg_scale is None else self.kg_scale, 1.0 if self.bg_scale is None else self.bg_scale)
 
     @field_validator("grain_diameter_m")
     @classmethod
@@ -275,7 +284,11 @@ class Protocol(_Strict):
     @property
     def sha256(self) -> str:
         """Hash of the canonical content: the protocol's version."""
-        canonical = json.dumps(self.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+        content = self.model_dump(mode="json")
+        for key in ("kg_scale", "bg_scale"):  # unset ground scalings leave earlier versions' hashes as they were
+            if content["bed"].get(key) is None:
+                content["bed"].pop(key, None)
+        canonical = json.dumps(content, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
 
     @property

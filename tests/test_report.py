@@ -151,21 +151,59 @@ def test_report_says_when_the_analysis_is_stale(tmp_path: Path):
     assert "The analysis is stale" in html and "Table 1. Does the AD coefficient matter?" in html
 
 
-def test_headline_says_what_the_numbers_say():
+def test_verdicts_say_what_the_numbers_say_for_the_design():
     import pandas as pd
 
-    from hopstudy.report.content import _headline
+    from hopstudy.report.verdicts import (
+        Design,
+        coefficient_verdict,
+        foot_verdict,
+        height_verdict,
+        savings_verdict,
+    )
 
-    t4 = pd.DataFrame({"foot_radius_m": [0.038, 0.051], "extension_stiffness_n_per_m": [835.36, 835.36],
-                       "savings_pct": [-8.0, 12.0], "ci_low_pct": [-15.0, 9.0], "ci_high_pct": [-1.0, 15.0]})
-    t1 = pd.DataFrame({"p_value": [0.001, 0.4]})
-    heights = pd.DataFrame({"diff_mm": [float("nan")]})
-    lines = _headline({"table4_savings": t4, "table1_anova": t1, "heights_vs_ce": heights}, None, 0.05)
-    text = " ".join(lines)
-    assert "less energy per jump in 1 of 2" in text and "every" not in text
-    assert "mattered in 1 of 2" in text
-    assert "nan" not in text.lower() and "No apex-height comparison" in text
-    good = _headline({"table4_savings": t4.assign(savings_pct=[14.0, 12.0], ci_low_pct=[10.0, 9.0]),
-                      "table1_anova": t1.assign(p_value=[0.3, 0.4])}, None, 0.05)
-    assert "every foot and stiffness combination, each 95% CI above zero" in good[0]
-    assert "no detectable difference" in good[1]
+    paper = Design((0.038, 0.051), (835.36, 1091.36), (185.67, 517.67, 850.07))
+    t4 = pd.DataFrame({"foot_radius_m": [0.038, 0.038, 0.051, 0.051],
+                       "extension_stiffness_n_per_m": [835.36, 1091.36, 835.36, 1091.36],
+                       "savings_pct": [-8.0, 14.0, 12.0, 13.0], "ci_low_pct": [-15.0, 10.0, 9.0, -1.0],
+                       "ci_high_pct": [-1.0, 18.0, 15.0, 20.0], "delta_se_pct": [1.0, 1.0, 1.0, 1.0],
+                       "mean_ce": 40.0, "mean_ad": 35.0, "n_ce": 10, "n_ad": 50})
+    v = savings_verdict(paper, t4)
+    assert v.answer == "partly" and v.sentence.startswith(
+        "Partly: AD saved energy with a 95% CI above zero in 2 of 4 foot x stiffness cells; in the other 2 the "
+        "interval includes zero or lies below it (savings -8.0 to 14.0 %).")
+    assert "foot 38 mm, 835 N/m: -8.0 % saved (95% CI -15.0 to -1.0 %); CE 40.0 J (n = 10)" in v.details[0]
+    t1 = pd.DataFrame({"foot_radius_m": [0.038, 0.051], "extension_stiffness_n_per_m": [835.36, 835.36],
+                       "p_value": [0.001, 0.4], "p_holm": [0.002, 0.4], "f_statistic": [9.0, 1.0],
+                       "df_between": [2, 2], "df_within": [27, 27]})
+    c = coefficient_verdict(paper, t1, None, 0.05)
+    assert c.sentence.startswith("Yes in 1 of 2 foot x stiffness cells (1 after Holm's adjustment): one-way ANOVA "
+                                 "across the 3 AD coefficients (186, 518, 850 kg/s)")
+    f = foot_verdict(paper, t4)
+    assert f.answer == "not shown" and f.sentence == (
+        "Stiffness changed the savings as much or more, but not clearly: the 38 mm foot instead of the 51 mm one "
+        "changes the saving by -9.5 points (95% CI -11.5 to -7.5); 1091 instead of 835 N/m by +11.5 points (95% CI "
+        "+9.5 to +13.5); the foot effect's interval excludes zero and the stiffness effect's excludes zero.")
+    clear = foot_verdict(paper, t4.assign(savings_pct=[14.0, 15.0, 10.0, 11.0]))
+    assert clear.answer == "yes" and clear.sentence.startswith(
+        "Yes: the 38 mm foot instead of the 51 mm one changes the saving by +4.0 points (95% CI +2.0 to +6.0); "
+        "1091 instead of 835 N/m by +1.0 points (95% CI -1.0 to +3.0)")
+    pilot = Design((0.038,), (835.36,), (185.67,))
+    assert coefficient_verdict(pilot, t1, None, 0.05).sentence == (
+        "The design has 1 AD coefficient (186 kg/s), so whether the coefficient matters cannot be tested.")
+    assert foot_verdict(pilot, t4).answer == "untestable"
+    heights = pd.DataFrame({"foot_radius_m": 0.038, "extension_stiffness_n_per_m": 835.36,
+                            "ad_coefficient_kg_per_s": [185.67, 517.67, 850.07], "n_ad": 200, "n_ce": 210,
+                            "diff_mm": [1.0, -0.5, float("nan")], "diff_ci_low_mm": [-1.0, -4.5, float("nan")],
+                            "diff_ci_high_mm": [3.0, 3.5, float("nan")], "margin_mm": 3.0,
+                            "noninferiority_p_value": [0.001, 0.09, float("nan")],
+                            "noninferior": [True, False, None], "equivalence_p_value": [0.004, 0.2, float("nan")]})
+    h = height_verdict(Design((0.038,), (835.36,), (185.67, 517.67, 850.07)), heights, None, 0.05)
+    assert h.answer == "partly"
+    assert h.sentence == (
+        "Partly: AD's apex height was non-inferior to CE's within 3 mm in 1 of 2 AD conditions; in the other 1 a "
+        "loss of 3 mm is not ruled out (one-sided non-inferiority test at alpha 0.05, p from 0.001 to 0.090; "
+        "equivalence within \u00b13 mm (TOST) 1 of 2); AD - CE was -0.5 to 1.0 mm; 1 of the 3 AD conditions had "
+        "no accepted jumps on one side.")
+    no_margin = height_verdict(pilot, heights.drop(columns=["margin_mm"]), None, 0.05)
+    assert no_margin.answer == "untestable" and "declares no non-inferiority margin" in no_margin.sentence

@@ -22,6 +22,11 @@ def demo(
         typer.Option("--warehouse", help="Warehouse file for the demo (default: warehouse/demo-SEED.duckdb).",
                      show_default=False),
     ] = None,
+    protocol: Annotated[
+        Path | None,
+        typer.Option("--protocol", help="Run the demo on this protocol file instead of the paper's.",
+                     show_default=False),
+    ] = None,
 ) -> None:
     """Run the whole pipeline on a synthetic study, from nothing to the report; prints the report's paths.
 
@@ -30,10 +35,12 @@ def demo(
 
     Example: hopstudy demo
     Example: hopstudy demo --small --seed 7
+    Example: hopstudy demo --protocol protocols/sand-soft-springs.toml
     """
     from hopstudy.demo import run_demo
 
-    result = run_demo(workdir, warehouse=warehouse, seed=seed, size="small" if small else "full", progress=True)
+    result = run_demo(workdir, warehouse=warehouse, seed=seed, size="small" if small else "full", progress=True,
+                      protocol=protocol)
     out.print(f"demo study: {result.n_experiments} experiments, {result.n_raw_files} raw files in {result.raw_dir},"
               f" {result.n_jumps} jumps ({result.n_accepted} accepted, {result.n_rejected} rejected)", markup=False)
     for line in result.summary:

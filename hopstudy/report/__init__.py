@@ -32,6 +32,7 @@ class ReportPaths:
     html_s: float
     pdf_s: float
     caveats: tuple[str, ...] = field(default=())
+    verdicts: tuple[str, ...] = field(default=())
 
     @property
     def paths(self) -> tuple[Path, ...]:
@@ -108,7 +109,8 @@ def build_report(wh, formats: Sequence[str] | str = ("html", "pdf"), out_dir: st
         tmp.replace(pdf_path)
     t2 = time.perf_counter()
     return ReportPaths(html=html_path, pdf=pdf_path, sections=tuple(s["title"] for s in ctx["sections"]),
-                       html_s=t1 - t0, pdf_s=t2 - t1, caveats=tuple(ctx["caveats"]))
+                       html_s=t1 - t0, pdf_s=t2 - t1, caveats=tuple(ctx["caveats"]),
+                       verdicts=tuple(v.line for v in ctx["verdicts"]))
 
 
 __all__ = ["ReportPaths", "build_report", "parse_formats", "render_html", "write_pdf"]

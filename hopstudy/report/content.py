@@ -19,6 +19,7 @@ from hopstudy import __version__
 from hopstudy.energy import PassiveFit, fit_passive
 from hopstudy.protocol import Protocol
 from hopstudy.report import figures
+from hopstudy.report.paper import QUOTES
 from hopstudy.report.tables import (
     AD,
     DASH,
@@ -27,6 +28,7 @@ from hopstudy.report.tables import (
     F3,
     FOOT,
     MM,
+    YN,
     I,
     K,
     P,
@@ -37,6 +39,7 @@ from hopstudy.report.tables import (
     fmt_ci,
     sort_design,
 )
+from hopstudy.report.verdicts import Design, SimulatorInputs, Verdict, all_verdicts, plural
 from hopstudy.store import plan_sql, report_sql
 
 SECTIONS = (
@@ -112,6 +115,10 @@ def _protocol_section(wh, proto: dict | None, protocol: Protocol | None, plan: d
         "jumps": exp.jumps,
         "duration_min": exp.duration_min,
         "start_mark_m": exp.start_mark_m,
+        "factors_text": _factors_text(protocol, len(conds)),
+        "ground_text": _ground_text(protocol),
+        "margin_text": _margin_text(protocol),
+        "voltage_quote": str(QUOTES["voltage"]),
         "feet": ", ".join(f"{float(f) * 1000:g} mm" for f in factors.foot_radius_m),
         "ext_gains": ", ".join(f"{g:g}" for g in factors.extension_gains),
         "ad_gains": ", ".join(f"{g:g}" for g in factors.ad_gains),
@@ -126,6 +133,42 @@ def _protocol_section(wh, proto: dict | None, protocol: Protocol | None, plan: d
         "conditions_table": table,
         "plan": plan,
     }
+
+
+def _factors_text(protocol: Protocol, n_conditions: int) -> str:
+    """The design in one sentence, counted from the protocol."""
+    f, conv = protocol.factors, protocol.conversions
+    feet = ", ".join(f"{float(r) * 1000:g} mm" for r in f.foot_radius_m)
+    gains = ", ".join(f"{g:g} ({conv.stiffness(g):.0f} N/m)" for g in f.extension_gains)
+    ads = ", ".join(f"{g:g} ({conv.damping(g):.0f} kg/s)" for g in f.ad_gains)
+    controllers = len(f.ad_gains) + int(f.include_ce)
+    return (f"{plural(len(f.foot_radius_m), 'foot radius', 'foot radii')} ({feet}) x "
+            f"{plural(len(f.extension_gains), 'extension gain')} ({gains}; {_fit(conv.stiffness, 'N/m')}) x "
+            f"{plural(controllers, 'controller setting')} ({'CE and ' if f.include_ce else ''}AD gains {ads}; "
+            f"{_fit(conv.damping, 'kg/s')}; CE has no AD term) = {plural(n_conditions, 'condition')}.")
+
+
+def _fit(conversion, unit: str) -> str:
+    slope = getattr(conversion, "slope_n_per_m", None) or conversion.slope_kg_per_s
+    intercept = getattr(conversion, "intercept_n_per_m", None)
+    if intercept is None:
+        intercept = conversion.intercept_kg_per_s
+    return f"{slope:g} x gain + {intercept:g} {unit}"
+
+
+def _ground_text(protocol: Protocol) -> str:
+    """The simulator's ground model for this bed: its scalings of the default ground, or the default."""
+    kg, bg = getattr(protocol.bed, "kg_scale", None), getattr(protocol.bed, "bg_scale", None)
+    if kg is None and bg is None:
+        return "simulated with the simulator's default ground (k_g and d_g unscaled)"
+    return f"simulated with the ground's stiffness k_g x{kg if kg is not None else 1:g} and damping d_g x{bg if bg is not None else 1:g}"
+
+
+def _margin_text(protocol: Protocol) -> str:
+    margin = getattr(protocol.analysis, "height_margin_mm", None)
+    if margin is None:
+        return "no non-inferiority margin for the apex height declared (height_margin_mm)"
+    return f"apex-height non-inferiority margin {margin:g} mm (height_margin_mm)"
 
 
 def _plan_section(wh, plan: dict | None) -> dict:
@@ -214,28 +257,31 @@ def _quality_section(wh, known: set[str], tables: dict[str, pd.DataFrame | None]
                           ("mean_one", "mean one (J)", F2), ("test", "test", T), ("p_value", "p", P),
                           ("welch_p_value", "Welch p", P), ("p_holm", "p Holm", P)], alpha=alpha, limit=12,
                          caption="Whether experiments that needed more than one start cost a different energy "
-                                 "per jump (paper: no detectable difference).", missing=NOT_ANALYSED)
+                                 "per jump.", paper=QUOTES["starts"], missing=NOT_ANALYSED)
     counts = build_table("accepted_jump_counts", "Accepted jumps per condition",
                          _study_order(tables.get("accepted_jump_counts")),
                          [("code", "condition", T), ("n_experiments", "experiments", I),
                           ("n_experiments_ok", "with energy", I), ("detected", "jumps detected", I),
                           ("accepted", "accepted", I), ("rejected", "rejected", I), ("pending", "pending", I),
                           ("accepted_used", "used for heights", I)],
-                         caption="Jumps entering the height statistics (paper: 185-272 per condition).",
+                         caption="Jumps entering the height statistics.", paper=QUOTES["jump_counts"],
                          missing=NOT_ANALYSED)
     return {"kinds": kinds, "damaged": damaged_table, "reasons": reasons, "experiment_status": exp_status,
             "charges": charges,
             "decisions": decision_table, "jumps": jump_summary, "several_starts": starts, "accepted_counts": counts}
 
 
-def _energy_tables(tables: dict[str, pd.DataFrame | None], alpha: float) -> dict[str, Table]:
+def _energy_tables(tables: dict[str, pd.DataFrame | None], alpha: float, design: Design | None,
+                   verdicts: dict[str, Verdict]) -> dict[str, Any]:
+    across = "the AD coefficients" if design is None else \
+        f"the {plural(len(design.ad_coefficients_kg_per_s), 'AD coefficient')}"
     t1 = build_table(
-        "table1", "Table 1. Does the AD coefficient matter? One-way ANOVA across the five AD coefficients",
+        "table1", f"Table 1. Does the AD coefficient matter? One-way ANOVA across {across}",
         sort_design(tables.get("table1_anova")),
         [("foot_radius_m", "foot radius", FOOT), ("extension_stiffness_n_per_m", "extension stiffness", K),
          ("k_groups", "groups", I), ("n_total", "n", I), ("f_statistic", "F", F3), ("df_between", "df1", I),
          ("df_within", "df2", I), ("p_value", "p", P), ("eta_squared", "eta\u00b2", F3)],
-        caption="Energy per jump across the AD coefficients, CE excluded (paper: p = 0.29 to 0.47, none significant).",
+        caption="Energy per jump across the AD coefficients, CE excluded.", paper=QUOTES["table1"],
         alpha=alpha, missing=NOT_ANALYSED)
     t2 = build_table(
         "table2", "Table 2. Pooled AD versus CE", _with_effects(sort_design(tables.get("table2_pooled"))),
@@ -245,18 +291,23 @@ def _energy_tables(tables: dict[str, pd.DataFrame | None], alpha: float) -> dict
          ("p_value", "p", P), ("welch_p_value", "Welch p", P), ("diff_ci", "AD - CE (J) [95% CI]", T),
          ("g_ci", "Hedges g [95% CI]", T)],
         caption="All AD experiments pooled against the CE experiments of the same foot and stiffness: the paper's "
-                "F-test-then-t procedure, with Welch's result beside it (paper: p = 0.002 to 0.071).",
+                "F-test-then-t procedure, with Welch's result beside it.", paper=QUOTES["table2"],
         alpha=alpha, missing=NOT_ANALYSED)
+    t3df = _with_effects(sort_design(tables.get("table3_pairwise")))
+    n_tests = 0 if t3df is None or t3df.empty else int(t3df["p_value"].notna().sum())
     t3 = build_table(
-        "table3", "Table 3. Each AD coefficient versus its CE", _with_effects(sort_design(tables.get("table3_pairwise"))),
+        "table3", "Table 3. Each AD coefficient versus its CE", t3df,
         [("foot_radius_m", "foot", FOOT), ("extension_stiffness_n_per_m", "stiffness", K),
          ("ad_coefficient_kg_per_s", "AD coefficient", AD), ("n_ad", "n AD", I), ("n_ce", "n CE", I),
          ("mean_ad", "mean AD (J)", F2), ("mean_ce", "mean CE (J)", F2), ("f_test_p", "F-test p", P),
          ("test", "test", T), ("p_value", "p", P), ("p_holm", "p Holm", P), ("p_bh", "p BH", P),
          ("g_ci", "Hedges g [95% CI]", T)],
-        caption="Twenty tests: unadjusted p as in the paper, then Holm (family-wise) and Benjamini-Hochberg "
-                "(false discovery rate) adjusted over the table.", alpha=alpha, missing=NOT_ANALYSED)
-    return {"table1": t1, "table2": t2, "table3": t3}
+        caption=f"{plural(n_tests, 'test')}: unadjusted p as in the paper, then Holm (family-wise) and "
+                "Benjamini-Hochberg (false discovery rate) adjusted over the table.", alpha=alpha,
+        missing=NOT_ANALYSED)
+    coefficient = verdicts.get("coefficient")
+    return {"table1": t1, "table2": t2, "table3": t3,
+            "table1_untestable": coefficient.sentence if coefficient and not coefficient.testable else ""}
 
 
 def _savings_tables(tables: dict[str, pd.DataFrame | None], alpha: float) -> dict[str, Table]:
@@ -274,8 +325,8 @@ def _savings_tables(tables: dict[str, pd.DataFrame | None], alpha: float) -> dic
          ("mean_ce", "mean CE (J)", F2), ("mean_ad", "mean AD pooled (J)", F2), ("savings_pct", "savings (%)", F1),
          ("ci", "95% CI (%)", T), ("ci_method", "CI method", T), ("bootstrap_ci", "bootstrap 95% CI", T),
          ("delta_ci", "delta-method 95% CI", T)],
-        caption="(CE - AD) / CE with the AD experiments pooled (paper: 14, 15, 10, 11 %), with a 95% confidence "
-                "interval.", missing=NOT_ANALYSED)
+        caption="(CE - AD) / CE with the AD experiments pooled, with a 95% confidence interval.",
+        paper=QUOTES["table4"], missing=NOT_ANALYSED)
     sba = _with_ci(sort_design(tables.get("savings_by_ad")))
     by_ad = build_table("savings_by_ad", "Savings per AD coefficient", sba,
                         [("foot_radius_m", "foot", FOOT), ("extension_stiffness_n_per_m", "stiffness", K),
@@ -302,7 +353,10 @@ def _savings_tables(tables: dict[str, pd.DataFrame | None], alpha: float) -> dic
     return {"table4": t4, "savings_by_ad": by_ad, "power": power}
 
 
-def _foot_tables(tables: dict[str, pd.DataFrame | None], alpha: float) -> dict[str, Table]:
+def _foot_tables(tables: dict[str, pd.DataFrame | None], alpha: float, design: Design | None,
+                 verdicts: dict[str, Verdict]) -> dict[str, Any]:
+    if design is not None and len(design.feet_m) == 1:
+        return {"untestable": verdicts["foot"].sentence}
     t5df = tables.get("table5_foot_size")
     if t5df is not None and not t5df.empty:
         t5df = t5df.copy()
@@ -320,9 +374,9 @@ def _foot_tables(tables: dict[str, pd.DataFrame | None], alpha: float) -> dict[s
          ("mean_small", "mean small (J)", F2), ("f_test_p", "F-test p", P), ("test", "test", T),
          ("p_value", "p", P), ("p_holm", "p Holm", P), ("p_bh", "p BH", P),
          ("diff_ci", "large - small (J) [95% CI]", T)],
-        caption="Per stiffness and AD coefficient, per stiffness with AD pooled, and for CE (paper: CE p > 0.5, "
-                "so the cost under CE does not depend on foot size, as the simulator predicts).",
-        alpha=alpha, missing=NOT_ANALYSED)
+        caption="Largest against smallest foot per stiffness and AD coefficient, per stiffness with AD pooled, "
+                "and for CE (a CE cost independent of foot size is what the simulator predicts).",
+        paper=QUOTES["table5"], alpha=alpha, missing=NOT_ANALYSED)
     pooled = build_table("pooled_by_stiffness", "Pooled across AD coefficients and feet, per stiffness",
                          _with_ci(sort_design(tables.get("pooled_by_stiffness"))),
                          [("extension_stiffness_n_per_m", "extension stiffness", K), ("n_ad", "n AD", I),
@@ -331,8 +385,8 @@ def _foot_tables(tables: dict[str, pd.DataFrame | None], alpha: float) -> dict[s
                           ("t_statistic", "t", F2), ("df", "df", F1), ("p_value", "p", P),
                           ("welch_p_value", "Welch p", P)],
                          alpha=alpha, missing=NOT_ANALYSED,
-                         caption="AD against CE at each extension stiffness (paper: all significant).")
-    return {"table5": t5, "pooled": pooled}
+                         caption="AD against CE at each extension stiffness.", paper=QUOTES["pooled"])
+    return {"table5": t5, "pooled": pooled, "untestable": ""}
 
 
 def _heights_table(tables: dict[str, pd.DataFrame | None], alpha: float) -> Table:
@@ -342,9 +396,11 @@ def _heights_table(tables: dict[str, pd.DataFrame | None], alpha: float) -> Tabl
          ("ad_coefficient_kg_per_s", "AD coefficient", AD), ("n_ad", "jumps AD", I), ("n_ce", "jumps CE", I),
          ("mean_apex_ad_m", "apex AD (mm)", MM), ("mean_apex_ce_m", "apex CE (mm)", MM),
          ("diff_ci", "AD - CE (mm) [95% CI]", T), ("test", "test", T), ("p_value", "p", P), ("p_holm", "p Holm", P),
-         ("p_bh", "p BH", P)],
-        caption="Accepted jumps only. The claim under test is 'no loss of height' (paper: AD up to 3 mm higher).",
-        alpha=alpha, missing=NOT_ANALYSED)
+         ("p_bh", "p BH", P), ("margin_mm", "margin (mm)", F1),
+         ("noninferiority_p_value", "non-inferiority p", P), ("noninferior", "non-inferior", YN),
+         ("equivalence_p_value", "TOST p", P)],
+        caption="Accepted jumps only. The claim under test is 'no loss of height': non-inferiority of AD against "
+                "CE within the protocol's margin.", paper=QUOTES["heights"], alpha=alpha, missing=NOT_ANALYSED)
 
 
 def _heights_ci(df: pd.DataFrame | None) -> pd.DataFrame | None:
@@ -474,10 +530,15 @@ def _predictions_section(wh, known: set[str], energy: pd.DataFrame | None, apex:
          ("sim_savings_pct", "simulated (%)", F1), ("sim_calibrated_savings_pct", "simulated + offset (%)", F1),
          ("measured_savings_pct", "measured (%)", F1), ("measured_ci", "measured 95% CI (%)", T)],
         caption="Savings of pooled AD over CE: from the raw simulation, from the calibrated simulation, and as "
-                "measured (Table 4).", missing="Needs both predictions and measurements.")
+                "measured (Table 4).", missing="Needs predictions and measurements.")
     pvr = tables.get("predictions_vs_results")
     if pvr is not None and not pvr.empty and "kind" in pvr.columns:
-        pvr = pvr[pvr["kind"] == "check"]
+        pvr = pvr[pvr["kind"] == "check"].copy()
+        if "note" in pvr.columns:
+            why = [f"untestable here: {n}" if v == "untestable" and isinstance(n, str) and n else e
+                   for v, n, e in zip(pvr["verdict"], pvr["note"], pvr["evidence"].fillna(""))]
+            pvr["evidence"] = why
+            pvr["note"] = None
     checks = build_table("predictions_vs_results", "The simulator's predictions, checked", pvr,
                          [("prediction", "prediction", T), ("statement", "statement", T), ("verdict", "verdict", T),
                           ("evidence", "evidence", T), ("p_value", "p", P)],
@@ -488,7 +549,7 @@ def _predictions_section(wh, known: set[str], energy: pd.DataFrame | None, apex:
         fig_rows = pd.DataFrame({"label": rows["code"], "measured_mean_j": rows["mean_joules_per_jump"],
                                  "measured_se_j": rows["se_joules_per_jump"], "predicted_j": rows["joules"],
                                  "calibrated_j": rows["calibrated_joules"]})
-    info.update({"table": table, "savings": savings, "checks": checks, "sweep": sweep, "fig_rows": fig_rows,
+    info.update({"rows": rows, "savings_rows": savings_rows, "table": table, "savings": savings, "checks": checks, "sweep": sweep, "fig_rows": fig_rows,
                  "mode": None if pred is None or pred.empty else str(pred["mode"].iloc[0]),
                  "run_id": None if pred is None or pred.empty else str(pred["run_id"].iloc[0]),
                  "sweep_run_id": None if sweep is None else str(sweep["run_id"].iloc[0]),
@@ -594,49 +655,28 @@ def _provenance(wh, known: set[str], plan: dict | None, proto: dict | None, now:
             "warehouse": str(wh.path), "schema_version": wh.schema_version(), "analysis_at": last}
 
 
-def _headline(tables: dict[str, pd.DataFrame | None], energy: pd.DataFrame | None, alpha: float = 0.05) -> list[str]:
-    """A few sentences with the study's key numbers, worded by what the numbers say."""
-    lines = []
-    t4 = sort_design(tables.get("table4_savings"))
-    if t4 is not None and not t4.empty and "savings_pct" in t4:
-        rows = [r for r in t4.itertuples() if finite(r.savings_pct)]
-        parts = [f"{FOOT(r.foot_radius_m)} foot, {K(r.extension_stiffness_n_per_m)}: {r.savings_pct:.1f} %"
-                 + (f" (95% CI {r.ci_low_pct:.1f} to {r.ci_high_pct:.1f})" if finite(r.ci_low_pct) else "")
-                 for r in rows]
-        saved = [r for r in rows if r.savings_pct > 0]
-        clear = [r for r in saved if finite(r.ci_low_pct) and r.ci_low_pct > 0]
-        if not rows:
-            lines.append("No savings could be computed (see the notes of Table 4).")
-        elif len(clear) == len(rows):
-            lines.append("Active damping saved energy per jump in every foot and stiffness combination, each 95% CI"
-                         " above zero: " + "; ".join(parts) + ".")
-        elif len(saved) == len(rows):
-            lines.append(f"Active damping used less energy per jump in every foot and stiffness combination, with a"
-                         f" 95% CI above zero in {len(clear)} of {len(rows)}: " + "; ".join(parts) + ".")
-        else:
-            lines.append(f"Active damping used less energy per jump in {len(saved)} of {len(rows)} foot and stiffness"
-                         " combinations: " + "; ".join(parts) + ".")
-    t1 = tables.get("table1_anova")
-    if t1 is not None and not t1.empty and "p_value" in t1 and t1["p_value"].notna().any():
-        p = t1["p_value"].dropna()
-        span = f"Table 1 ANOVA p from {p.min():.2g} to {p.max():.2g}"
-        below = int((p < alpha).sum())
-        if below == 0:
-            lines.append(f"The AD coefficient itself made no detectable difference to the energy: {span}"
-                         f" (none below {alpha:g}).")
-        else:
-            lines.append(f"The AD coefficient mattered in {below} of {len(p)} foot and stiffness combinations: {span}.")
-    h = tables.get("heights_vs_ce")
-    if h is not None and not h.empty and "diff_mm" in h:
-        d = h["diff_mm"].dropna()
-        if d.empty:
-            lines.append("No apex-height comparison was possible (see the notes of the height table).")
-        else:
-            lines.append(f"Apex height, AD minus CE: {d.min():+.1f} to {d.max():+.1f} mm across {len(d)} conditions.")
-    if energy is not None and not energy.empty:
-        lines.append(f"{int(energy['n'].sum())} experiments with a usable energy over {len(energy)} conditions, "
-                     f"{energy['n'].min()}-{energy['n'].max()} per condition.")
-    return lines
+def _design(wh, proto: dict | None, protocol: Protocol | None) -> Design | None:
+    """The design of the stored protocol version (its conditions), with the bed's medium."""
+    if proto is None:
+        return None
+    conds = report_sql.conditions(wh, proto["protocol_id"])
+    if conds.empty:
+        return None
+    return Design.from_conditions(conds, protocol.bed.medium if protocol is not None else "")
+
+
+def _simulator_inputs(predictions: dict) -> SimulatorInputs:
+    rows = predictions.get("rows")
+    calibrated = bool(rows is not None and "calibrated_joules" in rows and rows["calibrated_joules"].notna().any())
+    return SimulatorInputs(rows, predictions.get("savings_rows"), predictions.get("mode"), calibrated)
+
+
+def _verdicts(design: Design | None, tables: dict[str, pd.DataFrame | None], protocol: Protocol | None,
+              alpha: float, predictions: dict) -> list[Verdict]:
+    if design is None:
+        return []
+    margin = getattr(protocol.analysis, "height_margin_mm", None) if protocol is not None else None
+    return all_verdicts(design, tables, margin, alpha, _simulator_inputs(predictions))
 
 
 def collect(wh, now: datetime) -> dict:
@@ -657,6 +697,9 @@ def collect(wh, now: datetime) -> dict:
     energy = report_sql.energy_by_condition(wh, known)
     apex = report_sql.apex_by_condition(wh, known)
     predictions = _predictions_section(wh, known, energy, apex, tables, alpha)
+    design = _design(wh, proto, stored_protocol)
+    verdicts = _verdicts(design, tables, stored_protocol, alpha, predictions)
+    by_key = {v.key: v for v in verdicts}
     if not predictions["present"]:
         caveats.append("No simulator predictions stored: run `hopstudy predict PROTOCOL`.")
     traj = _trajectories(wh, known, stored_protocol, predictions["run_id"])
@@ -686,13 +729,14 @@ def collect(wh, now: datetime) -> dict:
         "section_title": dict(SECTIONS),
         "caveats": caveats,
         "stale": stale,
-        "headline": _headline(tables, energy, alpha),
+        "verdicts": verdicts,
+        "verdict": by_key,
         "protocol": protocol,
         "plan": _plan_section(wh, plan),
         "quality": _quality_section(wh, known, tables, alpha),
-        "energy": _energy_tables(tables, alpha),
+        "energy": _energy_tables(tables, alpha, design, by_key),
         "savings": _savings_tables(tables, alpha),
-        "foot": _foot_tables(tables, alpha),
+        "foot": _foot_tables(tables, alpha, design, by_key),
         "heights": _heights_table(tables, alpha),
         "models": _model_tables(tables, alpha),
         "predictions": predictions,

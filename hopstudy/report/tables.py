@@ -79,6 +79,10 @@ def fmt_text(v: Any) -> str:
     return str(v)
 
 
+def fmt_yes_no(v: Any) -> str:
+    return DASH if _is_missing(v) else ("yes" if bool(v) else "no")
+
+
 def fmt_ci(low: Any, high: Any, digits: int = 1) -> str:
     if _is_missing(low) or _is_missing(high):
         return DASH
@@ -93,6 +97,7 @@ FOOT = fmt_foot
 K = fmt_stiffness
 AD = fmt_ad
 MM = fmt_mm
+YN = fmt_yes_no
 
 
 @dataclass
@@ -110,15 +115,18 @@ class Table:
     truncated: int = 0
     footnotes: list[tuple[int, str]] = field(default_factory=list)
     nowrap: list[bool] = field(default_factory=list)
+    paper: str = ""
 
 
 def build_table(key: str, title: str, df: pd.DataFrame | None, spec: Sequence[tuple[str, str, Callable]],
                 caption: str = "", missing: str = "", alpha: float | None = None, p_column: str = "p_value",
-                limit: int | None = None, note: str = "") -> Table:
+                limit: int | None = None, note: str = "", paper: Any = None) -> Table:
     """Format `df` by `spec` (column, header, formatter). A None/empty frame gives a table that says
-    `missing`; rows with p < alpha in `p_column` are marked significant; `limit` caps the body rows."""
+    `missing`; rows with p < alpha in `p_column` are marked significant; `limit` caps the body rows;
+    `paper` (a `paper_says` quotation) is printed beside the table as the paper's."""
+    quoted = "" if paper is None else str(paper)
     if df is None or df.empty:
-        return Table(key, title, caption, [], [], missing=missing or "Not computed yet.", note=note)
+        return Table(key, title, caption, [], [], missing=missing or "Not computed yet.", note=note, paper=quoted)
     cols = [(c, h, f) for c, h, f in spec if c in df.columns]
     shown = df if limit is None else df.head(limit)
     rows = [[f(r[c]) for c, _, f in cols] for _, r in shown.iterrows()]
@@ -140,7 +148,7 @@ def build_table(key: str, title: str, df: pd.DataFrame | None, spec: Sequence[tu
     numeric = {P, F1, F2, F3, F4, I, FOOT, K, AD, MM}
     return Table(key, title, caption, [h for _, h, _ in cols], rows, sig, note=note,
                  truncated=max(0, len(df) - len(shown)), footnotes=[(n, t) for t, n in footnotes.items()],
-                 nowrap=[f in numeric for _, _, f in cols])
+                 nowrap=[f in numeric for _, _, f in cols], paper=quoted)
 
 
 def sort_design(df: pd.DataFrame | None) -> pd.DataFrame | None:

@@ -248,11 +248,14 @@ def _is_ce(ad: pd.Series) -> pd.Series:
 def calibration_offsets(pred: pd.DataFrame, measured_ce_means: dict[float, float]) -> dict[float, float]:
     """Paper 2.3.1: per extension stiffness, the constant (J) that makes the simulated CE jump match the
     measured CE mean: measured mean minus the mean over feet of the simulated CE joules at that
-    stiffness (default ground: kg_scale = bg_scale = 1 where those columns exist; ok points only)."""
+    stiffness (ok points only; when the run holds several ground scalings, the default ground
+    kg_scale = bg_scale = 1; a protocol run on its bed's one scaling calibrates on that)."""
     ce = pred[_is_ce(pd.to_numeric(pred["ad_coefficient_kg_per_s"], errors="coerce"))]
     for column in ("kg_scale", "bg_scale"):
         if column in ce.columns:
-            ce = ce[pd.to_numeric(ce[column], errors="coerce").fillna(1.0) == 1.0]
+            scale = pd.to_numeric(ce[column], errors="coerce").fillna(1.0)
+            if scale.nunique() > 1:
+                ce = ce[scale == 1.0]
     if "status" in ce.columns:
         ce = ce[ce["status"] == "ok"]
     offsets = {}
