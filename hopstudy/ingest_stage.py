@@ -27,7 +27,7 @@ from hopstudy.ingest.logview_csv import decode_text, looks_like_logview, read_lo
 from hopstudy.ingest.passive import read_passive
 from hopstudy.ingest.sheet import read_sheet
 from hopstudy.ingest.stringpot import REASONS, parse_header, read_pot_log
-from hopstudy.protocol import Protocol
+from hopstudy.protocol import Protocol, stored_protocol
 from hopstudy.store import ingest_sql
 from hopstudy.store.db import DatabaseError, Warehouse
 from hopstudy.store.plan_sql import load_protocol_json, plan_protocol_id, plan_slots, plan_vs_actual
@@ -179,6 +179,10 @@ def _expand(paths: list[Path], warnings: list[str]) -> list[Path]:
     return out
 
 
+class _NoProtocol(HopstudyError):
+    """No protocol given and none stored (a stored one that does not validate is a different error)."""
+
+
 def _protocol(ctx: _Context) -> Protocol:
     if ctx.protocol is None:
         stored = None
@@ -188,8 +192,8 @@ def _protocol(ctx: _Context) -> Protocol:
         if stored is None:
             stored = load_protocol_json(ctx.wh)
         if stored is None:
-            raise HopstudyError("no protocol: store a plan first (`hopstudy plan`) or pass the protocol")
-        ctx.protocol = Protocol.model_validate(stored)
+            raise _NoProtocol("no protocol: store a plan first (`hopstudy plan`) or pass the protocol")
+        ctx.protocol = stored_protocol(stored, f"{ctx.wh.path}: stored protocol")
     return ctx.protocol
 
 
@@ -197,7 +201,7 @@ def _protocol_or_none(ctx: _Context) -> Protocol | None:
     """The protocol if one is given or stored (a charger log ingested on its own may have none yet)."""
     try:
         return _protocol(ctx)
-    except HopstudyError:
+    except _NoProtocol:
         return None
 
 
