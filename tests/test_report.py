@@ -203,7 +203,7 @@ def test_verdicts_say_what_the_numbers_say_for_the_design():
     assert h.sentence == (
         "Partly: AD's apex height was non-inferior to CE's within 3 mm in 1 of 2 AD conditions; in the other 1 a "
         "loss of 3 mm is not ruled out (one-sided non-inferiority test at alpha 0.05, p from 0.001 to 0.090; "
-        "equivalence within \u00b13 mm (TOST) 1 of 2); AD - CE was -0.5 to 1.0 mm; 1 of the 3 AD conditions had "
+        "equivalent within \u00b13 mm by TOST in 1 of 2); AD - CE was -0.5 to 1.0 mm; 1 of the 3 AD conditions had "
         "no accepted jumps on one side.")
     no_margin = height_verdict(pilot, heights.drop(columns=["margin_mm"]), None, 0.05)
     assert no_margin.answer == "untestable" and "declares no non-inferiority margin" in no_margin.sentence

@@ -118,6 +118,7 @@ def _protocol_section(wh, proto: dict | None, protocol: Protocol | None, plan: d
         "factors_text": _factors_text(protocol, len(conds)),
         "ground_text": _ground_text(protocol),
         "margin_text": _margin_text(protocol),
+        "margin_mm": getattr(protocol.analysis, "height_margin_mm", None),
         "voltage_quote": str(QUOTES["voltage"]),
         "feet": ", ".join(f"{float(f) * 1000:g} mm" for f in factors.foot_radius_m),
         "ext_gains": ", ".join(f"{g:g}" for g in factors.extension_gains),

@@ -262,7 +262,7 @@ def coefficient_verdict(design: Design, table1: pd.DataFrame | None, by_ad: pd.D
                   if g["savings_pct"].notna().sum() >= 2]
         if widths:
             spread = (f"; coefficient by coefficient the savings differ by at most {max(widths):.1f} percentage "
-                      f"points at any {design.cell_noun[0]}")
+                      f"points within any {design.cell_noun[0]}")
     n = len(t1)
     if tested.empty:
         return Verdict("coefficient", q, "not computed", f"No ANOVA could be computed in any of the "
@@ -398,7 +398,7 @@ def height_verdict(design: Design, heights: pd.DataFrame | None, margin_mm: floa
                else "one-sided non-inferiority test")
         if "equivalence_p_value" in tested.columns and tested["equivalence_p_value"].notna().any():
             eq = tested["equivalence_p_value"].dropna()
-            how += f"; equivalence within \u00b1{margin_mm:g} mm (TOST) {int((eq < alpha).sum())} of {len(eq)}"
+            how += f"; equivalent within \u00b1{margin_mm:g} mm by TOST in {int((eq < alpha).sum())} of {len(eq)}"
     else:
         ok = lows > -margin_mm
         how = "judged by the lower bound of each difference's 95% CI"
