@@ -57,6 +57,19 @@ def test_the_shipped_package_carries_the_second_protocol_too():
     assert protocol.bed.ground_scales == (2.0, 1.5)
 
 
+def test_a_ground_scaling_must_be_a_positive_multiple(tmp_path: Path):
+    from hopstudy.errors import HopstudyError
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text(PROTOCOL.read_text(encoding="utf-8").replace("kg_scale = 2.0", "kg_scale = 0"), encoding="utf-8")
+    try:
+        load_protocol(bad)
+    except HopstudyError as exc:
+        assert str(exc).splitlines() == [f"{bad}: field bed.kg_scale: Input should be greater than 0"]
+    else:
+        raise AssertionError("kg_scale = 0 was accepted")
+
+
 def test_second_protocol_report_has_its_own_counts_and_verdicts():
     work, proc = _run()
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -106,6 +119,12 @@ def test_second_protocol_report_has_its_own_counts_and_verdicts():
         assert good == len(heights) == 6
         assert (f"Does active damping keep the jump height? Yes: AD's apex height was non-inferior to CE's within "
                 f"{margin:g} mm in 6 of 6 AD conditions") in text
+    pred = _table(wh, "predictions")
+    run = pred[pred["sweep_name"].str.startswith("protocol:")]
+    assert len(run) == 9 and (run["kg_scale"] == 2.0).all() and (run["bg_scale"] == 1.5).all()
+    assert run["calibrated_joules"].notna().all()  # calibrated on the bed's own ground, not the default one
+    sweep = pred[pred["sweep_name"] == "design"]
+    assert {(a, b) for a, b in zip(sweep["kg_scale"], sweep["bg_scale"])} == {(2.0, 1.5), (1.0, 1.0)}
     sim = re.search(r"Does the simulator predict what was measured\? (.*?\.) ", text)
     assert sim and "orders the savings of the 3 extension stiffnesses (foot 38 mm) as measured in" in sim.group(1)
     assert "the per-stiffness CE calibration" in sim.group(1) and "measured 95% CI" in sim.group(1)
