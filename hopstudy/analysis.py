@@ -21,13 +21,14 @@ import pandas as pd
 
 import hopstudy
 from hopstudy.errors import HopstudyError
-from hopstudy.protocol import Protocol
+from hopstudy.protocol import Protocol, stored_protocol
 from hopstudy.stats import (
     achieved_power,
     adjust_pvalues,
     anova_oneway,
     compare_two,
     mixed_model_day,
+    noninferiority,
     percent_savings,
     power_analysis,
     whole_design_anova,
@@ -96,6 +97,7 @@ class _Plan:
     p_adjust: tuple[str, ...]
     seed: int
     planned: frozenset[str]
+    height_margin_mm: float
 
 
 _Sample = tuple[np.ndarray, list[str]]
@@ -115,7 +117,7 @@ def analyze(wh: Warehouse, protocol: Protocol | None = None) -> AnalysisReport:
     protocol = protocol or _stored_protocol(wh)
     a = protocol.analysis
     plan = _Plan(a.alpha, a.two_sample_procedure, a.pool_ad_coefficients, tuple(a.p_adjust), a.bootstrap_seed,
-                 frozenset(a.planned))
+                 frozenset(a.planned), a.height_margin_mm)
     digest = stats_sql.input_hash(wh)
     data = _load(wh, protocol)
 
@@ -177,7 +179,7 @@ def _stored_protocol(wh: Warehouse) -> Protocol:
     content = load_protocol_json(wh, pid) if pid else None
     if content is None:
         raise HopstudyError(f"{wh.path}: no protocol stored in the warehouse (run `hopstudy plan` first)")
-    return Protocol.model_validate(content)
+    return stored_protocol(content, f"{wh.path}: stored protocol {pid}")
 
 
 # ---------------------------------------------------------------- inputs
@@ -471,7 +473,9 @@ def _pooled_by_stiffness(data: _Data, plan: _Plan) -> pd.DataFrame:
 
 
 def _heights(data: _Data, plan: _Plan) -> pd.DataFrame:
-    """Per condition, apex heights of accepted jumps: AD vs its CE, difference in millimetres."""
+    """Per condition, apex heights of accepted jumps: AD vs its CE, difference in millimetres, and whether
+    AD keeps the jump height: the non-inferiority test against the plan's margin (same variance choice as
+    the difference test beside it) with the TOST equivalence p on +-margin."""
     rows = []
     exp_of = (data.accepted.set_index("jump_id")["experiment_id"].astype(str).to_dict()
               if len(data.accepted) else {})
@@ -487,6 +491,10 @@ def _heights(data: _Data, plan: _Plan) -> pd.DataFrame:
                 for src, dst in (("mean_diff_m", "diff_mm"), ("mean_diff_ci_low_m", "diff_ci_low_mm"),
                                  ("mean_diff_ci_high_m", "diff_ci_high_mm")):
                     row[dst] = 1000.0 * row.pop(src)
+                ni = noninferiority(ad[0], ce[0], plan.height_margin_mm / 1000.0, plan.alpha, plan.procedure)
+                row.update(margin_mm=plan.height_margin_mm, noninferiority_p_value=ni.pvalue,
+                           noninferior=ni.noninferior, equivalence_p_value=ni.equivalence_pvalue)
+                row["note"] = _join_notes(row["note"], ni.note)
                 if not data.has_jumps:
                     row["note"] = _join_notes("no jumps in the warehouse yet (run `hopstudy jumps`)", row["note"])
                 elif not ad[1] or not ce[1]:

@@ -190,6 +190,10 @@ def _expand(paths: list[Path], warnings: list[str]) -> list[Path]:
     return out
 
 
+class _NoProtocol(HopstudyError):
+    """No protocol given and none stored (a stored one that does not validate is a different error)."""
+
+
 def _protocol(ctx: _Context) -> Protocol:
     if ctx.protocol is None:
         stored = None
@@ -199,10 +203,10 @@ def _protocol(ctx: _Context) -> Protocol:
         if stored is None:
             stored = load_protocol_json(ctx.wh)
         if stored is None:
-            raise HopstudyError("no protocol: store a plan first (`hopstudy plan`) or pass the protocol")
-        from hopstudy.protocol import Protocol
+            raise _NoProtocol("no protocol: store a plan first (`hopstudy plan`) or pass the protocol")
+        from hopstudy.protocol import stored_protocol
 
-        ctx.protocol = Protocol.model_validate(stored)
+        ctx.protocol = stored_protocol(stored, f"{ctx.wh.path}: stored protocol")
     return ctx.protocol
 
 
@@ -210,7 +214,7 @@ def _protocol_or_none(ctx: _Context) -> Protocol | None:
     """The protocol if one is given or stored (a charger log ingested on its own may have none yet)."""
     try:
         return _protocol(ctx)
-    except HopstudyError:
+    except _NoProtocol:
         return None
 
 

@@ -485,7 +485,7 @@ def _expected_for(wh, protocol) -> Callable[[str, str], tuple[int, float]]:
     performed, e.g. 24 with the reason in the notes), else the protocol's: the given protocol, the
     experiment's stored protocol, the newest stored one, or the paper's 25 jumps. The start mark
     comes from that protocol (0.42 m by default)."""
-    from hopstudy.protocol import Protocol
+    from hopstudy.protocol import stored_protocol
     from hopstudy.store import jumps_sql, plan_sql
 
     by_pot, by_sheet = jumps_sql.sheet_jump_counts(wh)
@@ -499,7 +499,7 @@ def _expected_for(wh, protocol) -> Callable[[str, str], tuple[int, float]]:
             if content is None:
                 cache[pid] = (DEFAULT_EXPECTED_JUMPS, DEFAULT_START_MARK_M)
             else:
-                p = Protocol.model_validate(content)
+                p = stored_protocol(content, f"{wh.path}: stored protocol {pid}")
                 cache[pid] = (p.experiment.jumps, p.experiment.start_mark_m)
         return cache[pid]
 

@@ -35,7 +35,7 @@ class _Strict(BaseModel):
     def _no_unit_strings(cls, data: object) -> object:
         if isinstance(data, dict):
             for key, value in data.items():
-                if isinstance(value, str) and key.endswith(("_m", "_min", "_v", "_kg", "_deg", "_n_per_m")):
+                if isinstance(value, str) and key.endswith(("_m", "_mm", "_min", "_v", "_kg", "_deg", "_n_per_m")):
                     raise ValueError(
                         f"{key}: give a plain number in the unit the name states, not the text {value!r}"
                     )
@@ -179,13 +179,23 @@ AnalysisName = Literal[
 
 
 class Analysis(_Strict):
+    """The analysis plan, declared before any data. `height_margin_mm` is the non-inferiority margin of
+    apex height (AD may be at most this much lower than CE): a scientific choice with no default, so
+    every plan names its own."""
+
     alpha: float = Field(gt=0, lt=1)
     two_sample_procedure: Literal["f_test_then_t", "welch", "student"] = "f_test_then_t"
     report_welch: bool = True
     pool_ad_coefficients: bool = True
     p_adjust: list[Literal["holm", "bh"]] = Field(default_factory=lambda: ["holm", "bh"])
     bootstrap_seed: int = 0
+    height_margin_mm: PositiveFloat
     planned: list[AnalysisName] = Field(min_length=1)
+
+    @field_validator("height_margin_mm")
+    @classmethod
+    def _millimetres(cls, v: float) -> float:
+        return _in_range("height_margin_mm", v, 0.1, 1000, "mm")
 
 
 class Bed(_Strict):
@@ -360,6 +370,18 @@ def _field_errors(exc: ValidationError, source: str) -> list[str]:
         if line not in lines:
             lines.append(line)
     return lines
+
+
+def stored_protocol(content: dict, source: str) -> Protocol:
+    """Validate a protocol stored in a warehouse; a version stored by an older hopstudy that lacks a field
+    now required (say analysis.height_margin_mm) is one line per field naming `source`, with the way out."""
+    try:
+        return Protocol.model_validate(content)
+    except ValidationError as exc:
+        lines = _field_errors(exc, source)
+        lines.append(f"{source}: this protocol version was stored by an older hopstudy; plan and ingest again"
+                     " under a protocol file that has the field(s)")
+        raise HopstudyError("\n".join(lines)) from exc
 
 
 def load_protocol(path: str | Path) -> Protocol:

@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from scipy import stats as sps
+from statsmodels.stats.weightstats import ttest_ind, ttost_ind
 
 from hopstudy.analysis import TABLES, analyze
 from hopstudy.store.db import Warehouse
@@ -217,6 +218,14 @@ def test_pvalues_equal_scipy_on_the_same_rows(study):
         assert r.p_value == pytest.approx(p, rel=1e-9)
         assert r.diff_mm == pytest.approx(1000 * (ad.mean() - ce.mean()), rel=1e-9)
         assert len(r.input_ids) == ad.size + ce.size and all("/" in i for i in r.input_ids)
+        # AD 1 mm higher, SE of the difference under 1 mm: non-inferior at the protocol's 10 mm margin.
+        usevar = "pooled" if test == "student" else "unequal"
+        margin_m = study["protocol"].analysis.height_margin_mm / 1000
+        assert r.margin_mm == 10.0 and r.noninferior is True
+        assert r.noninferiority_p_value == pytest.approx(
+            ttest_ind(ad, ce, alternative="larger", usevar=usevar, value=-margin_m)[1], rel=1e-9)
+        assert r.equivalence_p_value == pytest.approx(ttost_ind(ad, ce, -margin_m, margin_m, usevar=usevar)[0],
+                                                      rel=1e-9)
     pooled = read_result(wh, "pooled_by_stiffness")
     for r in pooled.itertuples():
         ad = _energy(ex, extension_gain=r.extension_gain, controller="AD")

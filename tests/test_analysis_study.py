@@ -8,6 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from scipy import stats as sps
+from statsmodels.stats.weightstats import ttest_ind, ttost_ind
 
 from hopstudy.analysis import TABLES, analyze
 from hopstudy.ingest_stage import ingest_paths
@@ -114,6 +115,35 @@ def test_generated_study_pvalues_equal_scipy(study):
             continue
         assert r.p_value == pytest.approx(_paper_p(ad, ce, alpha)[1], rel=1e-9)
         assert r.diff_mm == pytest.approx(1000 * (ad.mean() - ce.mean()), rel=1e-9)
+
+
+def test_heights_noninferiority_equals_statsmodels_on_the_contract_rows(study):
+    """heights_vs_ce's non-inferiority p is statsmodels' one-sided t-test of the accepted apex heights read
+    back from the `jumps` view (H0: AD - CE <= -margin), with the variance the row's difference test used."""
+    wh, plan = study["wh"], study["protocol"].analysis
+    margin_m = plan.height_margin_mm / 1000
+    jumps = wh.query_df(
+        "SELECT j.apex_m, c.foot_radius_m, c.extension_gain, c.controller, c.ad_gain FROM jumps j"
+        " JOIN experiments e USING (experiment_id) JOIN conditions c USING (condition_id)"
+        " WHERE j.decision = 'accepted' AND e.status = 'ok'")
+    heights = read_result(wh, "heights_vs_ce")
+    tested = 0
+    for r in heights.itertuples():
+        cell = jumps[(jumps["foot_radius_m"] == r.foot_radius_m) & (jumps["extension_gain"] == r.extension_gain)]
+        ad = cell.loc[cell["ad_gain"] == r.ad_gain, "apex_m"].to_numpy(float)
+        ce = cell.loc[cell["controller"] == "CE", "apex_m"].to_numpy(float)
+        assert r.margin_mm == plan.height_margin_mm
+        if min(ad.size, ce.size) < 2:
+            assert np.isnan(r.noninferiority_p_value) and pd.isna(r.noninferior) and "non-inferiority" in r.note
+            continue
+        tested += 1
+        usevar = {"student": "pooled", "welch": "unequal"}[r.test]
+        p = ttest_ind(ad, ce, alternative="larger", usevar=usevar, value=-margin_m)[1]
+        assert r.noninferiority_p_value == pytest.approx(p, rel=1e-9)
+        assert r.equivalence_p_value == pytest.approx(ttost_ind(ad, ce, -margin_m, margin_m, usevar=usevar)[0],
+                                                      rel=1e-9)
+        assert r.noninferior == bool(p < plan.alpha)
+    assert tested >= 5
 
 
 def test_generated_study_counts_match_the_jumps_view(study):

@@ -7,7 +7,7 @@ import re
 import pytest
 
 from hopstudy.errors import HopstudyError
-from hopstudy.protocol import parse_protocol
+from hopstudy.protocol import parse_protocol, stored_protocol
 from tests.conftest import PROTOCOL_PATH
 
 TEXT = PROTOCOL_PATH.read_text()
@@ -53,6 +53,9 @@ def test_hash_names_the_version_and_ignores_comments(protocol):
         ("jumps = 25", "jumps = true", "experiment.jumps"),
         ("include_ce = true", "include_ce = false", "include_ce"),
         ("volume_fraction_range = [0.61, 0.63]", "volume_fraction_range = [0.7, 0.6]", "bed.volume_fraction_range"),
+        ("height_margin_mm = 10.0", "height_margin_mm = 0.01", "analysis.height_margin_mm"),
+        ("height_margin_mm = 10.0", "height_margin_mm = -10.0", "analysis.height_margin_mm"),
+        ("height_margin_mm = 10.0", 'height_margin_mm = "10 mm"', "analysis"),
     ],
 )
 def test_bad_fields_are_rejected_with_their_name(old, new, field):
@@ -84,3 +87,20 @@ def test_missing_conversion_is_a_contradiction_named():
 def test_toml_syntax_error_names_the_file():
     with pytest.raises(HopstudyError, match=r"^bad.toml: not valid TOML"):
         parse_protocol("[study\nname=1", "bad.toml")
+
+
+def test_the_height_margin_is_declared_not_defaulted():
+    """A non-inferiority margin is a choice of the plan: leaving it out names the field, and a protocol
+    version stored without it (an older hopstudy) says so in one line per field plus the way out."""
+    text = TEXT.replace("height_margin_mm = 10.0\n", "", 1)
+    assert text != TEXT
+    with pytest.raises(HopstudyError, match=r"^p.toml: field analysis.height_margin_mm: required field is missing$"):
+        parse_protocol(text, "p.toml")
+    content = parse_protocol(TEXT).model_dump(mode="json")
+    assert content["analysis"]["height_margin_mm"] == 10.0
+    del content["analysis"]["height_margin_mm"]
+    with pytest.raises(HopstudyError) as exc:
+        stored_protocol(content, "wh.duckdb: stored protocol")
+    lines = str(exc.value).splitlines()
+    assert lines[0] == "wh.duckdb: stored protocol: field analysis.height_margin_mm: required field is missing"
+    assert len(lines) == 2 and "older hopstudy" in lines[1]

@@ -1,5 +1,6 @@
 """Tests on plain 1-D arrays: the paper's one-way ANOVA, variance F-test then Student/Welch t-test,
-percent savings with a CI, multiple-comparison adjustment and effect sizes.
+a non-inferiority test with its TOST equivalence p, percent savings with a CI, multiple-comparison
+adjustment and effect sizes.
 
 Every result is a frozen dataclass. NaNs in the input are dropped and counted (`nan_dropped`).
 When no test is possible the numeric fields that cannot be computed are NaN and `note` says why;
@@ -72,6 +73,13 @@ def _summary(x: np.ndarray) -> _Summary:
         return _Summary(n, mean, NAN, NAN, NAN)
     var = max(_centred_ss(x, mean), 0.0) / (n - 1)
     return _Summary(n, mean, var, math.sqrt(var), math.sqrt(var / n))
+
+
+def _pair(a: Any, b: Any, names: tuple[str, str] = ("a", "b")) -> tuple[np.ndarray, np.ndarray, _Summary, _Summary, int]:
+    """Two cleaned samples, their summaries and the NaNs dropped from both."""
+    xa, da = _clean(a, names[0])
+    xb, db = _clean(b, names[1])
+    return xa, xb, _summary(xa), _summary(xb), da + db
 
 
 def _join(*notes: str) -> str:
@@ -419,10 +427,7 @@ def compare_two(a: Any, b: Any, alpha: float = 0.05, procedure: str = "f_test_th
     t-tests are always computed. The mean-difference CI (level 1 - alpha) is that of the test reported."""
     if procedure not in PROCEDURES:
         raise HopstudyError(f"compare_two: unknown procedure {procedure!r} (one of {', '.join(PROCEDURES)})")
-    xa, da = _clean(a, "a")
-    xb, db = _clean(b, "b")
-    dropped = da + db
-    sa, sb = _summary(xa), _summary(xb)
+    _, _, sa, sb, dropped = _pair(a, b)
     ftest = _f_test(sa, sb, dropped)
     f_why = _f_test_core(sa, sb)[2]
     diff = sa.mean - sb.mean if sa.n and sb.n else NAN
@@ -457,6 +462,79 @@ def compare_two(a: Any, b: Any, alpha: float = 0.05, procedure: str = "f_test_th
                          welch_statistic=t_w, welch_pvalue=p_w, welch_df=df_w,
                          mean_diff_ci_low=diff - half, mean_diff_ci_high=diff + half,
                          note=_join(f_why, effect.note, _dropped_note(dropped)), **base)
+
+
+# ---------------------------------------------------------------- non-inferiority
+
+
+@dataclass(frozen=True)
+class NonInferiorityResult(_Row):
+    """One-sided non-inferiority t-test of H0: mean(a) - mean(b) <= -margin against H1: > -margin,
+    with the TOST equivalence p on [-margin, +margin] beside it (both statsmodels' tests).
+
+    `usevar` is the variance the t-tests use: 'pooled' (Student) or 'unequal' (Welch), chosen by
+    `procedure` exactly as `compare_two` chooses its test, so both tests of one comparison agree.
+    `mean_diff_ci_low` is the one-sided (1 - alpha) lower confidence bound of mean(a) - mean(b):
+    a is non-inferior exactly when it lies above -margin. `noninferior` is pvalue < alpha, or None
+    when no test was possible (`note` says why)."""
+
+    statistic: float
+    pvalue: float
+    df: float
+    margin: float
+    alpha: float
+    noninferior: bool | None
+    equivalence_pvalue: float
+    mean_diff: float
+    mean_diff_ci_low: float
+    usevar: str | None
+    n_a: int
+    n_b: int
+    nan_dropped: int
+    note: str
+
+
+def noninferiority(a: Any, b: Any, margin: float, alpha: float = 0.05,
+                   procedure: str = "f_test_then_t") -> NonInferiorityResult:
+    """Is a no worse than b by more than `margin` (same unit, > 0)? statsmodels' one-sided
+    `ttest_ind(a, b, alternative='larger', value=-margin)` gives the p-value and `ttost_ind(a, b,
+    -margin, margin)` the equivalence p. `procedure` as in `compare_two`: the paper's F-test at alpha
+    picks pooled or Welch variance (default), or always 'student' (pooled), or always 'welch'."""
+    if procedure not in PROCEDURES:
+        raise HopstudyError(f"noninferiority: unknown procedure {procedure!r} (one of {', '.join(PROCEDURES)})")
+    try:
+        m = float(margin)
+    except (TypeError, ValueError):
+        m = NAN
+    if isinstance(margin, bool) or not (math.isfinite(m) and m > 0):
+        raise HopstudyError(f"noninferiority: margin must be a positive number, got {margin!r}")
+    if not 0.0 < alpha < 1.0:
+        raise HopstudyError(f"noninferiority: alpha must be between 0 and 1, got {alpha}")
+    xa, xb, sa, sb, dropped = _pair(a, b)
+    diff = sa.mean - sb.mean if sa.n and sb.n else NAN
+
+    def result(why: str, usevar: str | None = None, t: float = NAN, p: float = NAN, df: float = NAN,
+               p_eq: float = NAN, low: float = NAN) -> NonInferiorityResult:
+        verdict = None if math.isnan(p) else bool(p < alpha)
+        return NonInferiorityResult(t, p, df, m, alpha, verdict, p_eq, diff, low, usevar, sa.n,
+                                    sb.n, dropped, _join(why, _dropped_note(dropped)))
+
+    if sa.n < 2 or sb.n < 2:
+        return result(f"no non-inferiority test possible: need at least 2 values per group (n_a={sa.n}, "
+                      f"n_b={sb.n})")
+    if sa.var == 0.0 and sb.var == 0.0:
+        return result("no non-inferiority test possible: both groups have zero variance")
+    f_p = _f_test_core(sa, sb)[1]
+    pooled = f_p >= alpha if procedure == "f_test_then_t" else procedure == "student"
+    usevar = "pooled" if pooled else "unequal"
+
+    from statsmodels.stats.weightstats import CompareMeans, DescrStatsW, ttest_ind, ttost_ind
+
+    t, p, df = ttest_ind(xa, xb, alternative="larger", usevar=usevar, value=-m)
+    p_eq = ttost_ind(xa, xb, -m, m, usevar=usevar)[0]
+    low = CompareMeans(DescrStatsW(xa), DescrStatsW(xb)).tconfint_diff(alpha=alpha, alternative="larger",
+                                                                         usevar=usevar)[0]
+    return result("", usevar, float(t), float(p), float(df), float(p_eq), float(low))
 
 
 # ---------------------------------------------------------------- percent savings
@@ -496,10 +574,7 @@ def percent_savings(ce: Any, ad: Any, method: str = "fieller", confidence: float
         raise HopstudyError(f"percent_savings: unknown method {method!r} (fieller, delta or bootstrap)")
     if not 0.0 < confidence < 1.0:
         raise HopstudyError(f"percent_savings: confidence must be between 0 and 1, got {confidence}")
-    xc, dc = _clean(ce, "ce")
-    xa, da = _clean(ad, "ad")
-    dropped = dc + da
-    sc, sa = _summary(xc), _summary(xa)
+    xc, xa, sc, sa, dropped = _pair(ce, ad, ("ce", "ad"))
     boot_seed, boot_n = (seed, n_boot) if method == "bootstrap" else (None, None)
     z = float(sps.norm.ppf(0.5 + confidence / 2.0))
 
