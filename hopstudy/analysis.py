@@ -494,7 +494,8 @@ def _heights(data: _Data, plan: _Plan) -> pd.DataFrame:
                 ni = noninferiority(ad[0], ce[0], plan.height_margin_mm / 1000.0, plan.alpha, plan.procedure)
                 row.update(margin_mm=plan.height_margin_mm, noninferiority_p_value=ni.pvalue,
                            noninferior=ni.noninferior, equivalence_p_value=ni.equivalence_pvalue)
-                row["note"] = _join_notes(row["note"], ni.note)
+                if not math.isnan(ni.pvalue):  # else it failed as the difference test did, whose note says why
+                    row["note"] = _join_notes(row["note"], ni.note)
                 if not data.has_jumps:
                     row["note"] = _join_notes("no jumps in the warehouse yet (run `hopstudy jumps`)", row["note"])
                 elif not ad[1] or not ce[1]:

@@ -134,7 +134,7 @@ def test_heights_noninferiority_equals_statsmodels_on_the_contract_rows(study):
         ce = cell.loc[cell["controller"] == "CE", "apex_m"].to_numpy(float)
         assert r.margin_mm == plan.height_margin_mm
         if min(ad.size, ce.size) < 2:
-            assert np.isnan(r.noninferiority_p_value) and pd.isna(r.noninferior) and "non-inferiority" in r.note
+            assert np.isnan(r.noninferiority_p_value) and pd.isna(r.noninferior) and "no t-test possible" in r.note
             continue
         tested += 1
         usevar = {"student": "pooled", "welch": "unequal"}[r.test]

@@ -130,15 +130,15 @@ def _calls(tree: ast.AST) -> list[tuple[int, int, str]]:
 
 def test_only_the_pipeline_opens_the_warehouse():
     """Stage functions take an open Warehouse: `Warehouse.open` is called by the store itself and the
-    pipeline's `open_warehouse`, which only the CLI, the demo and the review page (a connection per
-    request) call."""
+    pipeline's `open_warehouse`, which only the CLI, the demo, the review page (a connection per
+    request) and the notebook entry (a read-only connection per read) call."""
     openers = {}
     for rel, tree in _python_files():
         for _, _, name in _calls(tree):
             if name.endswith(("Warehouse.open", "open_warehouse")):
                 openers.setdefault(name.rsplit(".", 1)[-1], set()).add(rel.split("/")[0] if "/" in rel else rel)
     assert openers["open"] <= {"store", "pipeline.py"}
-    assert openers["open_warehouse"] <= {"cli", "demo.py", "review"}
+    assert openers["open_warehouse"] <= {"cli", "demo.py", "review", "notebook.py"}
 
 
 def test_the_demo_runs_the_commands_stage_functions_in_the_commands_order():
@@ -184,6 +184,28 @@ def test_commands_start_without_the_heavy_libraries():
     assert "hopstudy.ingest.stringpot" in reader
     assert {m for m in reader if m.split(".")[0] in ("duckdb", "statsmodels", "matplotlib")
             or m.startswith(("scipy.stats", "hopstudy.store"))} == set()
+
+
+def test_the_notebook_entry_loads_nothing_at_import_and_nothing_inside_uses_it():
+    """`import hopstudy` gives `hopstudy.open` without DuckDB, pandas or the other heavy libraries; only the
+    package's __init__ imports hopstudy.notebook, and no module calls `hopstudy.open` (so the edge the import
+    contracts ignore carries no dependency of the package's own)."""
+    probe = "import json, sys, hopstudy; print(json.dumps([callable(hopstudy.open), sorted(sys.modules)]))"
+    run = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120, check=True)
+    is_callable, modules = json.loads(run.stdout)
+    assert is_callable and {m.split(".")[0] for m in modules} & {"duckdb", *HEAVY} == set()
+    assert "hopstudy.notebook" not in modules
+    users = []
+    for rel, tree in _python_files():
+        for node in ast.walk(tree):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or "", *(f"{node.module}.{a.name}" for a in node.names)]
+                     if isinstance(node, ast.ImportFrom) else [])
+            if "hopstudy.notebook" in names and rel != "__init__.py":
+                users.append(rel)
+        users += [rel for _, _, name in _calls(tree) if name == "hopstudy.open"]
+    assert users == []
 
 
 def test_cli_modules_are_named_for_their_commands():

@@ -2,7 +2,9 @@
 
 Each function takes plain DataFrames (shaped like the warehouse tables it draws) and returns an SVG
 string ready to paste into HTML; text stays text (`svg.fonttype = none`) so it is sharp in print and
-searchable. Styles separate foot size by colour and marker size and extension stiffness by line
+searchable. Under `kept_figures()` the same functions keep their matplotlib Figures instead (the
+notebook entry shows the report's own figures that way). Figures are made with matplotlib's object
+API, not pyplot: no backend is chosen and no global figure list is touched. Styles separate foot size by colour and marker size and extension stiffness by line
 style, so the figures read in greyscale too (paper Figures 4 and 5 use the same encoding).
 """
 
@@ -11,14 +13,15 @@ from __future__ import annotations
 import io
 import math
 import re
+from collections.abc import Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 
 import matplotlib
-
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
 from matplotlib.ticker import MaxNLocator
 
 from hopstudy.energy import PassiveFit
@@ -44,12 +47,41 @@ _RC = {
 }
 
 
-def _svg(fig: plt.Figure, name: str) -> str:
+_KEPT: ContextVar[dict[str, Figure] | None] = ContextVar("kept_figures", default=None)
+
+
+class ReportFigure(Figure):
+    """A figure of the report. Made without pyplot, it has no backend to show it in Jupyter until one is
+    chosen (`%matplotlib inline`), so it shows itself as PNG, cropped as the report crops it."""
+
+    def _repr_png_(self) -> bytes:
+        buf = io.BytesIO()
+        with matplotlib.rc_context(_RC):
+            self.savefig(buf, format="png", dpi=120, bbox_inches="tight", pad_inches=0.04)
+        return buf.getvalue()
+
+
+@contextmanager
+def kept_figures() -> Iterator[dict[str, Figure]]:
+    """Within the block every figure function keeps its Figure in the yielded dict under the figure's
+    name (the report's `data-figure`, e.g. 'fig4-energy') and returns '' instead of SVG text."""
+    kept: dict[str, Figure] = {}
+    token = _KEPT.set(kept)
+    try:
+        yield kept
+    finally:
+        _KEPT.reset(token)
+
+
+def _svg(fig: Figure, name: str) -> str:
     """Serialise a figure to an SVG element sized by CSS (ids salted by `name` so figures can share a page)."""
+    kept = _KEPT.get()
+    if kept is not None:
+        kept[name] = fig
+        return ""
     buf = io.StringIO()
     with matplotlib.rc_context({"svg.hashsalt": name, **_RC}):
         fig.savefig(buf, format="svg", bbox_inches="tight", pad_inches=0.04, metadata={"Date": None})
-    plt.close(fig)
     text = buf.getvalue()
     text = text[text.index("<svg"):]
     text = re.sub(r'<svg([^>]*?) width="([\d.]+)pt" height="([\d.]+)pt"',
@@ -61,7 +93,8 @@ def _svg(fig: plt.Figure, name: str) -> str:
 
 def _figure(height_in: float, ncols: int = 1, nrows: int = 1, **kw):
     with matplotlib.rc_context(_RC):
-        fig, axes = plt.subplots(nrows, ncols, figsize=(FIGURE_WIDTH_IN, height_in), squeeze=False, **kw)
+        fig = ReportFigure(figsize=(FIGURE_WIDTH_IN, height_in))
+        axes = fig.subplots(nrows, ncols, squeeze=False, **kw)
     return fig, axes
 
 
@@ -79,7 +112,7 @@ def _empty(name: str, message: str, height_in: float = 1.6) -> str:
     ax.set_axis_off()
     ax.text(0.5, 0.5, message, ha="center", va="center", wrap=True, fontsize=9, color="#555555",
             transform=ax.transAxes)
-    ax.add_patch(plt.Rectangle((0, 0), 1, 1, fill=False, ec="#bbbbbb", lw=0.8, transform=ax.transAxes))
+    ax.add_patch(Rectangle((0, 0), 1, 1, fill=False, ec="#bbbbbb", lw=0.8, transform=ax.transAxes))
     return _svg(fig, name)
 
 

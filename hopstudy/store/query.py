@@ -204,20 +204,21 @@ def read_only_query(
     row_limit: int,
     timeout_s: float,
     memory_limit: str,
+    wait_s: float = 3.0,
 ) -> QueryResult:
     """Run one or more queries on a locked-down read-only connection; the last one's rows are returned.
 
     At most `row_limit` rows come back (`cut_at` says when there were more); a query still running after
     `timeout_s` seconds is interrupted; DuckDB may use `memory_limit` and the process twice that on top of
     what it holds when the warehouse is open. The caller states all three (the CLI's defaults are in
-    `hopstudy sql --help`)."""
+    `hopstudy sql --help`). A warehouse another process is writing is waited for up to `wait_s`."""
     if row_limit < 1:
         raise HopstudyError(f"sql: --limit must be at least 1, not {row_limit}")
     if not 0 < timeout_s <= _MAX_TIMEOUT_S:
         raise HopstudyError(f"sql: --timeout must be more than 0 and at most {_MAX_TIMEOUT_S:g} seconds,"
                             f" not {timeout_s:g}")
     memory_bytes = parse_memory(memory_limit)
-    with Warehouse.open(path, read_only=True, config=_closed_config(memory_bytes)) as wh:
+    with Warehouse.open(path, read_only=True, wait_s=wait_s, config=_closed_config(memory_bytes)) as wh:
         _lock(wh.con, wh.path)
         statements = _check_statements(wh.con, sql)
         timed_out, done = threading.Event(), threading.Event()
