@@ -23,7 +23,8 @@ def protocol_check(file: Annotated[Path, typer.Argument(help="Protocol TOML file
     out.print(f"{file}: ok — {p.study.name}, version {p.protocol_id} (sha256 {p.sha256})")
     out.print(f"{len(conds)} conditions; {p.experiment.jumps} jumps per experiment, {p.experiment.duration_min:g} min;"
               f" at least {p.schedule.min_experiments_per_condition} per condition;"
-              f" energy at {p.battery.conversion_voltage_v:g} V")
+              f" energy at {p.battery.conversion_voltage_v:g} V; apex height non-inferiority margin"
+              f" {p.analysis.height_margin_mm:g} mm")
     from rich.table import Table
 
     table = Table("condition_id", "foot_radius_m", "ext. gain", "k (N/m)", "controller", "AD gain", "d_AD (kg/s)")
