@@ -24,7 +24,7 @@ def bench_plan(wh, experiment_id: str, today: dt.date | None = None) -> BenchPla
     is an error with close matches."""
     from hopstudy.ingest_stage import suggest
     from hopstudy.jumps import DEFAULT_EXPECTED_JUMPS, DEFAULT_START_MARK_M
-    from hopstudy.protocol import Protocol
+    from hopstudy.protocol import stored_protocol
     from hopstudy.store import plan_sql
 
     slot = plan_sql.experiment_slot(wh, experiment_id)
@@ -36,7 +36,7 @@ def bench_plan(wh, experiment_id: str, today: dt.date | None = None) -> BenchPla
     if content is None:
         jumps, duration_min, mark_m = DEFAULT_EXPECTED_JUMPS, 12.0, DEFAULT_START_MARK_M
     else:
-        exp = Protocol.model_validate(content).experiment
+        exp = stored_protocol(content, f"{wh.path}: stored protocol {slot['protocol_id']}").experiment
         jumps, duration_min, mark_m = exp.jumps, exp.duration_min, exp.start_mark_m
     date = slot["date"] or (today or dt.date.today()).isoformat()
     return BenchPlan(experiment_id, slot["plan_id"], date, jumps, float(duration_min), float(mark_m))
