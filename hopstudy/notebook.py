@@ -44,11 +44,7 @@ class Study:
     `sql(query)` runs queries only."""
 
     def __init__(self, path: str | Path, wait_s: float = WAIT_S):
-<<<<<<< HEAD
-        self.path = Path(path)
-=======
         self.path = Path(path).expanduser()
->>>>>>> noninf
         self.wait_s = wait_s
         if not self.path.is_file():
             raise NoWarehouse(f"{self.path}: no warehouse here (hopstudy.open reads a warehouse and never makes"
