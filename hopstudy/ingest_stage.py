@@ -13,6 +13,7 @@ import math
 import os
 import re
 import stat
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -32,7 +33,7 @@ from hopstudy.ingest.icharger import ChargeLog, read_icharger
 from hopstudy.ingest.logview_csv import decode_text, looks_like_logview, read_logview_csv
 from hopstudy.ingest.passive import read_passive
 from hopstudy.ingest.sheet import read_sheet
-from hopstudy.ingest.stringpot import REASONS, parse_header, read_pot_log
+from hopstudy.ingest.stringpot import REASONS, PotLog, parse_header, read_pot_log
 from hopstudy.store import ingest_sql
 from hopstudy.store.db import DatabaseError, Warehouse
 from hopstudy.store.plan_sql import (
@@ -131,6 +132,8 @@ class _Context:
     warnings: list[str] = field(default_factory=list)
     slots: pd.DataFrame | None = None
     raw_root: Path | None = None
+    charge_logs: dict[str, ChargeLog] = field(default_factory=dict)  # parsed in this ingest, by SHA-256
+    read_shas: dict[str, tuple[tuple[int, int], str]] = field(default_factory=dict)  # path -> (size, mtime), sha
 
 
 @dataclass(frozen=True)
@@ -138,18 +141,39 @@ class _Raw:
     path: str
     data: bytes
     sha256: str
+    stamp: tuple[int, int] = (-1, -1)  # the file's size and mtime (ns) just before it was read
+
+
+def _stamp(path: Path) -> tuple[int, int]:
+    try:
+        st = os.stat(path)
+    except OSError:
+        return (-1, -1)
+    return (st.st_size, st.st_mtime_ns)
 
 
 def _read(path: Path, kind: str) -> _Raw:
     """A raw file's bytes and hash: a regular file within the kind's size limit, checked before reading."""
+    stamp = _stamp(path)
     data = userfiles.read_bytes(path, kind)
-    return _Raw(str(userfiles.resolved(path)), data, hashlib.sha256(data).hexdigest())
+    return _Raw(str(userfiles.resolved(path)), data, hashlib.sha256(data).hexdigest(), stamp)
 
 
-def _peek_pot(path: Path, experiment_id: str) -> tuple[str, str]:
-    """Check a pot log's header against its sheet row and hash it, without keeping its bytes."""
-    head, sha256 = userfiles.head_and_sha256(path, "pot", 1 << 16)
+def _remember(ctx: _Context, raw: _Raw) -> None:
+    """Keep a file's hash for this ingest (a sheet names the pot logs read just before it)."""
+    if raw.stamp[0] >= 0 and raw.stamp == _stamp(Path(raw.path)):
+        ctx.read_shas[raw.path] = (raw.stamp, raw.sha256)
+
+
+def _peek_pot(ctx: _Context, path: Path, experiment_id: str) -> tuple[str, str]:
+    """Check a pot log's header against its sheet row and hash it, without keeping its bytes; a log read
+    earlier in this ingest and unchanged since (same size and modification time) is not hashed again."""
     where = userfiles.resolved(path)
+    known = ctx.read_shas.get(str(where))
+    if known is not None and known[0] == _stamp(where):
+        head, sha256 = userfiles.read_head(path, 1 << 16), known[1]
+    else:
+        head, sha256 = userfiles.head_and_sha256(path, "pot", 1 << 16)
     parse_header(head, where, experiment_id)
     return str(where), sha256
 
@@ -251,6 +275,16 @@ def parse_charger(raw: _Raw) -> ChargeLog:
     return read_icharger(raw.data, raw.path)
 
 
+def _charge_log(ctx: _Context, raw: _Raw, parsed: ChargeLog | HopstudyError | None = None) -> ChargeLog:
+    """The parsed charger log (parsed ahead, or earlier in this ingest by a calibration or a sheet that
+    names it, or now)."""
+    if isinstance(parsed, HopstudyError):
+        raise parsed
+    log = parsed or ctx.charge_logs.get(raw.sha256) or parse_charger(raw)
+    ctx.charge_logs[raw.sha256] = log
+    return log
+
+
 def _store_charger(ctx: _Context, raw: _Raw, log: ChargeLog) -> FileResult:
     done = _unchanged(ctx, raw, "charger")
     if done:
@@ -270,8 +304,8 @@ def _store_charger(ctx: _Context, raw: _Raw, log: ChargeLog) -> FileResult:
     return FileResult(raw.path, "charger", raw.sha256, outcome, version, log.lines_total, log.lines_damaged)
 
 
-def _charger(ctx: _Context, raw: _Raw) -> FileResult:
-    return _unchanged(ctx, raw, "charger") or _store_charger(ctx, raw, parse_charger(raw))
+def _charger(ctx: _Context, raw: _Raw, parsed: ChargeLog | HopstudyError | None = None) -> FileResult:
+    return _unchanged(ctx, raw, "charger") or _store_charger(ctx, raw, _charge_log(ctx, raw, parsed))
 
 
 def _charge_flag(ctx: _Context, log: ChargeLog) -> str | None:
@@ -322,7 +356,8 @@ def _pot_clash(ctx: _Context, exp: str, path: str, sha256: str, *, stored_only: 
     return None
 
 
-def _pot(ctx: _Context, raw: _Raw, experiment_id: str | None = None) -> FileResult:
+def _pot(ctx: _Context, raw: _Raw, experiment_id: str | None = None,
+         parsed: PotLog | HopstudyError | None = None) -> FileResult:
     wanted = experiment_id or ctx.experiment_id
     clash = _pot_clash(ctx, wanted, raw.path, raw.sha256, stored_only=True) if wanted else None
     if clash:
@@ -342,7 +377,9 @@ def _pot(ctx: _Context, raw: _Raw, experiment_id: str | None = None) -> FileResu
     if named_by:
         raise HopstudyError(f"{raw.path}:{header.header_lines}: pot log of experiment {exp}, but the sheet names it"
                             f" for {', '.join(named_by)}")
-    pot = read_pot_log(raw.data, raw.path, wanted)
+    if isinstance(parsed, HopstudyError):
+        raise parsed
+    pot = parsed if parsed is not None else read_pot_log(raw.data, raw.path, wanted)
     with ctx.wh.transaction():
         outcome, version = _begin_version(ctx, raw, "pot", pot.lines_total, pot.lines_damaged, exp)
         ingest_sql.insert_damaged(ctx.wh, raw.sha256, pot.damaged_line_no,
@@ -399,7 +436,7 @@ def _passive(ctx: _Context, raw: _Raw) -> FileResult:
     for i, row in points.iterrows():
         if _given(row["charger_log"]):
             log_raw = _read(_linked(ctx, raw, row, "charger_log"), "charger")
-            log = parse_charger(log_raw)
+            log = _charge_log(ctx, log_raw)
             charged = log.charge_for_experiment(log_raw.path)
             if _given(row["charged_mah"]) and abs(row["charged_mah"] - charged) > 1:
                 raise HopstudyError(f"{raw.path}:{row['line_no']}: charged_mah {row['charged_mah']:g} contradicts"
@@ -630,14 +667,14 @@ def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
             if _given(row["charger_log"]):
                 log_raw = _read(_linked(ctx, raw, row, "charger_log"), "charger")
                 if log_raw.path not in parsed:
-                    parsed[log_raw.path] = (log_raw, parse_charger(log_raw))
+                    parsed[log_raw.path] = (log_raw, _charge_log(ctx, log_raw))
                 charged = parsed[log_raw.path][1].charge_for_experiment(log_raw.path)
                 if _given(row["sheet_charged_mah"]) and abs(row["sheet_charged_mah"] - charged) > 1:
                     raise HopstudyError(f"{where}: charged_mah {row['sheet_charged_mah']:g} contradicts {log_raw.path}"
                                         f" ({charged:g} mAh)")
                 rec.update(charger_path=log_raw.path, charger_sha256=log_raw.sha256, sheet_charged_mah=None)
             if _given(row["pot_log"]):
-                pot_path, pot_sha = _peek_pot(_linked(ctx, raw, row, "pot_log"), exp)
+                pot_path, pot_sha = _peek_pot(ctx, _linked(ctx, raw, row, "pot_log"), exp)
                 rec.update(pot_path=pot_path, pot_sha256=pot_sha)
             same = claims.take_same_run(rec)
             if same:
@@ -698,9 +735,13 @@ def _raw_root(raw_root: str | Path | None) -> Path | None:
     return userfiles.resolved(raw_root)
 
 
-def _store(ctx: _Context, raw: _Raw, kind: str) -> FileResult:
+def _store(ctx: _Context, raw: _Raw, kind: str, parsed=None) -> FileResult:
     """Run the kind's handler; a warehouse or OS failure (disk full, ...) becomes one line naming the file."""
     try:
+        if kind == "pot":
+            return _pot(ctx, raw, parsed=parsed)
+        if kind == "charger":
+            return _charger(ctx, raw, parsed)
         return _HANDLERS[kind](ctx, raw)
     except WarehouseWriteError as exc:
         raise HopstudyError(f"{raw.path}: not stored: {exc}") from exc
@@ -762,8 +803,17 @@ def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: s
             jobs.append((_ORDER[found], str(p), p, found))
     jobs.sort()
     before = ingest_sql.experiments_snapshot(wh)
-    for _, _, p, k in jobs:
-        attempt(p, lambda p=p, k=k: _ingest_one(ctx, p, k))
+    ahead_jobs = [(p, k) for _, _, p, k in jobs if k in ("pot", "charger")]
+    ahead = _ReadAhead(ahead_jobs, experiment_id, ingest_sql.current_shas(wh))
+    try:
+        n = 0
+        for _, _, p, k in jobs:
+            index = None
+            if k in ("pot", "charger"):
+                index, n = n, n + 1
+            attempt(p, lambda p=p, k=k, index=index: _ingest_one(ctx, p, k, ahead.take(index)))
+    finally:
+        ahead.close()
     if any(f.kind == "charger" and f.outcome == "new_version" for f in ctx.done.values()):
         for path in ingest_sql.current_paths(wh, "passive"):
             if path not in ctx.done and Path(path).exists():
@@ -793,10 +843,59 @@ def _detect(p: Path, explicit: set[Path], warnings: list[str]) -> str | None:
         return None
 
 
-def _ingest_one(ctx: _Context, p: Path, kind: str) -> None:
-    raw = _read(p, kind)
+def _ingest_one(ctx: _Context, p: Path, kind: str, ahead: Future | None = None) -> None:
+    raw, parsed = ahead.result() if ahead is not None else (_read(p, kind), None)
+    _remember(ctx, raw)
     if raw.path not in ctx.done:
-        ctx.done[raw.path] = _store(ctx, raw, kind)
+        ctx.done[raw.path] = _store(ctx, raw, kind, parsed)
+
+
+def _read_and_parse(p: Path, kind: str, experiment_id: str | None, stored: dict[str, str]):
+    """A pot or charger log read, hashed and parsed (no warehouse: this runs beside the writer). A file
+    whose bytes are the stored current version is not parsed (its handler stops at `unchanged`); a
+    reader's error is returned, to be raised where the handler would have parsed."""
+    raw = _read(p, kind)
+    if stored.get(raw.path) == raw.sha256:
+        return raw, None
+    try:
+        return raw, (read_pot_log(raw.data, raw.path, experiment_id) if kind == "pot" else parse_charger(raw))
+    except HopstudyError as exc:
+        return raw, exc
+
+
+class _ReadAhead:
+    """Pot and charger logs read and parsed in a second thread a few files ahead of the one being stored:
+    the readers (numpy, Arrow) and DuckDB's inserts release the GIL, so the two cores work at once while
+    only the main thread writes. At most AHEAD files wait in memory."""
+
+    AHEAD = 2
+
+    def __init__(self, jobs: list[tuple[Path, str]], experiment_id: str | None, stored: dict[str, str]):
+        self.queue = jobs
+        self.experiment_id = experiment_id
+        self.stored = stored
+        self.futures: dict[int, Future] = {}
+        self.next = 0
+        self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="hopstudy-read") if jobs else None
+        self._fill()
+
+    def _fill(self) -> None:
+        while self.pool is not None and self.next < len(self.queue) and len(self.futures) < self.AHEAD:
+            p, kind = self.queue[self.next]
+            self.futures[self.next] = self.pool.submit(_read_and_parse, p, kind, self.experiment_id, self.stored)
+            self.next += 1
+
+    def take(self, index: int | None) -> Future | None:
+        """The read-ahead of the queue's `index`-th file (None for a file not read ahead)."""
+        ahead = self.futures.pop(index, None) if index is not None else None
+        self._fill()
+        return ahead
+
+    def close(self) -> None:
+        if self.pool is not None:
+            for f in self.futures.values():
+                f.cancel()
+            self.pool.shutdown(wait=True)
 
 
 _WATCHED = (("date", "date"), ("starts", "starts"), ("jumps", "jumps"), ("duration_min", "duration"),

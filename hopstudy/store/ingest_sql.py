@@ -40,6 +40,12 @@ def set_memory_limit(wh: Warehouse, limit: str = "512MB") -> None:
     wh.con.execute(f"SET memory_limit = '{limit}'")
 
 
+def current_shas(wh: Warehouse) -> dict[str, str]:
+    """Path -> SHA-256 of every file's current version (what an ingest need not parse again)."""
+    return dict(wh.con.execute("SELECT path, arg_max(sha256, version) FROM raw_files WHERE status = 'current'"
+                               " GROUP BY path").fetchall())
+
+
 def current_version(wh: Warehouse, path: str) -> tuple[str, int] | None:
     """(sha256, version) of the current version of a path, if any."""
     row = wh.con.execute(
