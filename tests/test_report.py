@@ -207,3 +207,27 @@ def test_verdicts_say_what_the_numbers_say_for_the_design():
         "no accepted jumps on one side.")
     no_margin = height_verdict(pilot, heights.drop(columns=["margin_mm"]), None, 0.05)
     assert no_margin.answer == "untestable" and "declares no non-inferiority margin" in no_margin.sentence
+
+
+def test_report_of_a_protocol_stored_by_an_older_hopstudy_says_which_field_is_missing(tmp_path: Path):
+    """A warehouse whose stored protocol lacks a field now required (the apex-height margin) gets one line
+    per field and the way out from `hopstudy report`, not a validation traceback."""
+    import json
+    import shutil
+
+    from hopstudy.store import Warehouse
+
+    run = small_demo()
+    assert run.returncode == 0, run.stderr[-2000:]
+    copy = tmp_path / "wh.duckdb"
+    shutil.copy(run.warehouse, copy)
+    with Warehouse.open(copy) as wh:
+        for protocol_id, content in wh.con.execute("SELECT protocol_id, content_json FROM protocols").fetchall():
+            old = json.loads(content)
+            del old["analysis"]["height_margin_mm"]
+            wh.con.execute("UPDATE protocols SET content_json = ? WHERE protocol_id = ?", [json.dumps(old), protocol_id])
+    proc = run_cli("report", "--warehouse", str(copy), "--format", "html", cwd=tmp_path)
+    assert proc.returncode != 0
+    said = proc.stderr.strip().splitlines()
+    assert any("field analysis.height_margin_mm: required field is missing" in s for s in said), proc.stderr
+    assert any("older hopstudy" in s for s in said) and "Traceback" not in proc.stderr

@@ -17,7 +17,7 @@ import pandas as pd
 
 from hopstudy import __version__
 from hopstudy.energy import PassiveFit, fit_passive
-from hopstudy.protocol import Protocol
+from hopstudy.protocol import Protocol, stored_protocol
 from hopstudy.report import figures
 from hopstudy.report.paper import QUOTES
 from hopstudy.report.tables import (
@@ -87,7 +87,9 @@ def _ad_or_zero(df: pd.DataFrame) -> pd.Series:
 
 def _stored_protocol(proto: dict | None) -> Protocol | None:
     """The stored protocol version, validated (its fields and conversions, not a raw dict)."""
-    return None if proto is None else Protocol.model_validate(json.loads(proto["content_json"]))
+    if proto is None:
+        return None
+    return stored_protocol(json.loads(proto["content_json"]), f"stored protocol {proto.get('protocol_id', '')}".rstrip())
 
 
 def _protocol_section(wh, proto: dict | None, protocol: Protocol | None, plan: dict | None) -> dict:
