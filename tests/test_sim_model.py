@@ -93,6 +93,37 @@ def test_energy_of_known_force_history():
     assert heat == pytest.approx(want, rel=1e-8)
 
 
+
+def test_kernel_motor_energy_is_motor_powers_in_closed_form():
+    """The kernel's closed form (one division, no square root) against motor_powers times dt, and
+    against the exact rational value where 1 - u^2 cancels near the singular lengths."""
+    from fractions import Fraction
+
+    rng = np.random.default_rng(7)
+    for r, f, rate in zip(rng.uniform(0.105, 0.295, 2000), rng.uniform(-70, 70, 2000), rng.uniform(-3, 3, 2000),
+                          strict=True):
+        h, w = kernel.motor_powers(f, r, rate)
+        h_dt, w_dt = kernel._motor_energy(f, r, rate, 1e-6)
+        assert h_dt == pytest.approx(h * 1e-6, rel=1e-13)
+        assert w_dt == pytest.approx(w * 1e-6, rel=1e-13)
+    for r in (0.1 + 1e-9, 0.3 - 1e-9):
+        fr, l1, l2 = Fraction(r), Fraction(1, 10), Fraction(2, 10)
+        one_minus_u2 = 1 - ((l1 * l1 - l2 * l2 + fr * fr) / (2 * l1 * fr)) ** 2
+        inv_j2 = (2 * l1 * fr * fr) ** 2 * one_minus_u2 / (fr * fr - l1 * l1 + l2 * l2) ** 2
+        exact = 2 * Fraction(0.186) * (Fraction(30.0) / Fraction(0.09549296586) / 2) ** 2 * inv_j2
+        assert kernel._motor_energy(30.0, r, 1.0, 1.0)[0] == pytest.approx(float(exact), rel=1e-12)
+
+
+@pytest.mark.parametrize("R", [0.02, 0.038, 0.051])
+def test_kernel_ground_step_is_ground_terms_bit_for_bit(R):
+    """The kernel's per-step ground (critical-depth parts precomputed) must give ground_terms' very
+    bits: the jump's motion is chaotic enough at high AD that one ulp moves the liftoff step."""
+    gc = kernel._ground_constants(R)
+    z_crit = gc[0]
+    for z in [*np.linspace(1e-9, 3 * z_crit, 2001), z_crit, np.nextafter(z_crit, 0.0), np.nextafter(z_crit, 1.0)]:
+        terms = kernel.ground_terms(float(z), R)
+        assert kernel._ground_step(float(z), R, gc) == (terms[3], terms[4], terms[6])
+
 ORACLE_POINTS = [
     (0.038, 835.36, 0.0, 1.0, 1.0),
     (0.051, 1091.36, 517.67, 1.0, 1.0),

@@ -37,6 +37,7 @@ R_MOTOR_OHM = 0.186
 K_T_NM_PER_A = 0.09549296586
 STALL_TORQUE_NM = 3.5
 FORCE_CAP_N = 2.0 * STALL_TORQUE_NM / L1_M
+HEAT_PER_FORCE2 = R_MOTOR_OHM / (2.0 * K_T_NM_PER_A * K_T_NM_PER_A)
 R_LEG_MIN_M = 0.1  # l2 - l1
 R_LEG_MAX_M = 0.3  # l1 + l2 (written out: 0.1 + 0.2 rounds above 0.3)
 
@@ -149,12 +150,55 @@ def _record(rec, i, t, flight, xb, xf, vb, vf, leg_f, ground_f, ground_p, ext, k
 
 
 @njit(cache=True)
-def jump(p, published, rec, stride, out):
-    """Simulate one jump with inputs p (IN_FIELDS) into out (OUT_FIELDS); returns rows recorded.
+def _ground_constants(radius_m):
+    """What ground_terms of one foot shares at every depth past the critical one (the cone complete):
+    (z_crit, the constant part of F_k, sigma * S_cone, the cone's added mass, d_g), computed with
+    ground_terms' own arithmetic."""
+    z_crit = radius_m * TAN_THETA / MU
+    _, s_flat, s_cone, _, _, _, d_g = ground_terms(z_crit, radius_m)
+    r2 = radius_m * radius_m
+    cone_mass = (PHI * RHO_KG_PER_M3 * MU * math.pi * z_crit
+                 * (r2 + (MU * z_crit) * (MU * z_crit) / (3.0 * TAN_THETA * TAN_THETA)
+                    - radius_m * MU * z_crit / TAN_THETA))
+    return z_crit, (K_SH / (math.pi * r2)) * s_flat, SIGMA * s_cone, cone_mass, d_g
 
-    `published` switches on every bookkeeping quirk of the published code (simulator.md).
-    Every `stride`-th step (stride > 0) the start-of-step state and forces go to `rec`.
+
+@njit(cache=True)
+def _ground_step(z, radius_m, gc):
+    """(F_k, m_a, d_g) at depth z, equal to ground_terms(z, radius_m) bit for bit; past the critical
+    depth from the foot's constants `gc` (_ground_constants). The foot's motion depends on these
+    bits: at high AD coefficients one ulp changes the step the liftoff test trips at."""
+    z_crit, flat_force, cone_stress, cone_mass, d_g = gc
+    if z >= z_crit:
+        return flat_force + cone_stress * z, cone_mass + C_SHED * z, d_g
+    terms = ground_terms(z, radius_m)
+    return terms[3], terms[4], terms[6]
+
+
+@njit(cache=True)
+def _motor_energy(f, r, leg_rate, dt):
+    """motor_powers(f, r, leg_rate) times dt (heat J, mechanical J), in closed form: no square root
+    and one division (where r is regular).
+
+    The motors' mechanical power tau * J * rate is f * rate, and since
+    1 - u^2 = (r_max - r)(r - r_min)(r + r_min)(r + r_max) / (2 l1 r)^2 with r_min = l2 - l1,
+    r_max = l1 + l2, the heat 2 R_m (tau / (2 k_t))^2 is R_m / (2 k_t^2) * (f r / N)^2 * P with
+    N = r^2 - l1^2 + l2^2 and P that product; it agrees with motor_powers to a few ulp, and better
+    near the singular lengths, where 1 - u^2 cancels.
     """
+    q = f * r / (r * r - L1_M * L1_M + L2_M * L2_M)
+    p = (R_LEG_MAX_M - r) * (r - R_LEG_MIN_M) * (r + R_LEG_MIN_M) * (r + R_LEG_MAX_M)
+    return HEAT_PER_FORCE2 * q * q * p * dt, f * leg_rate * dt
+
+
+@njit(inline="always")
+def _jump(p, published, rec, stride, out):
+    """The body of `jump`, inlined where `published` and `stride` are constants so that the
+    compiler drops the other mode's bookkeeping. The state lives in local scalars and per-foot
+    ground constants are computed once. The motion's arithmetic is that of the plain loop
+    (tests/sim_oracle.py) operation for operation, so states, depth, apex and stance time are its
+    very bits; only the motor energy (_motor_energy), which feeds nothing back, is summed from a
+    closed form."""
     radius, k_e, d_ad, kgs, bgs, v0, dt, t_max = p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7]
     for j in range(N_OUT):
         out[j] = math.nan
@@ -165,6 +209,7 @@ def jump(p, published, rec, stride, out):
         return 0
     n_tick = max(1, int(TICK_S / dt + 0.5))
     max_steps = int(t_max / dt)
+    gc = _ground_constants(radius)
     nrec = 0
 
     xb = 0.0
@@ -199,17 +244,14 @@ def jump(p, published, rec, stride, out):
     a_bad = b_bad = False
     a_full = b_full = False
     # States of the last three samples (published flight restarts from sample n-2).
-    s1 = np.zeros(4)
-    s2 = np.zeros(4)
-    s3 = np.zeros(4)
-    s1[0] = xb
-    s1[1] = xf
-    s1[2] = vb
-    s1[3] = vf
+    xb1, xf1, vb1, vf1 = xb, xf, vb, vf
+    xb2 = xf2 = vb2 = vf2 = 0.0
+    xb3 = xf3 = vb3 = vf3 = 0.0
     if published:
         b_full = True  # sample 0 carries gains 0 and adds nothing
 
     lifted = False
+    to_tick = 0
     n = 0
     while n < max_steps:
         if published:
@@ -219,7 +261,8 @@ def jump(p, published, rec, stride, out):
             else:
                 tick = False
         else:
-            tick = n % n_tick == 0
+            tick = to_tick == 0
+            to_tick = n_tick - 1 if tick else to_tick - 1
         if tick:
             rate = vb - vf
             if (rate > 0.0 and xf < 0.0 and vb > 0.0) or LEG_LENGTH_M + xb - xf < SHORT_LEG_M:
@@ -242,24 +285,25 @@ def jump(p, published, rec, stride, out):
         elif f_bf < -FORCE_CAP_N:
             f_bf = -FORCE_CAP_N
         if on:
+            speed = abs(vf)
             f_g = kg * xf + _sign(vf) * dg * vf * vf
-            step_gs = fk * abs(vf) * dt
-            step_gd = dg * abs(vf) * abs(vf) * abs(vf) * dt
+            step_gs = fk * speed * dt
+            step_gd = dg * speed * speed * speed * dt
         else:
             f_g = 0.0
             step_gs = 0.0
             step_gd = 0.0
-        r = LEG_LENGTH_M + xb - xf
         if stride > 0 and n % stride == 0:
             nrec = _record(rec, nrec, n * dt, 0.0, xb, xf, vb, vf, -f_bf, -f_g,
                            -(step_gs + step_gd) / dt, ext, k, d)
         if not published:
+            r = LEG_LENGTH_M + xb - xf
             if not leg_ok(r):
                 singular = True
                 break
-            h, w = motor_powers(-f_bf, r, vb - vf)
-            heat += h * dt
-            mech += w * dt
+            h, w = _motor_energy(-f_bf, r, vb - vf, dt)
+            heat += h
+            mech += w
             g_spring += step_gs
             g_diss += step_gd
             n_samples += 1
@@ -289,20 +333,14 @@ def jump(p, published, rec, stride, out):
             if b_bad:
                 b_heat = b_mech = 0.0
             else:
-                b_heat, b_mech = motor_powers(-(k * (xb - xf) + d * (vb - vf)), rn, vb - vf)
-                b_heat *= dt
-                b_mech *= dt
+                b_heat, b_mech = _motor_energy(-(k * (xb - xf) + d * (vb - vf)), rn, vb - vf, dt)
             b_gs = step_gs
             b_gd = step_gd
             b_xf = xf
             b_full = True
-            for j in range(4):
-                s3[j] = s2[j]
-                s2[j] = s1[j]
-            s1[0] = xb
-            s1[1] = xf
-            s1[2] = vb
-            s1[3] = vf
+            xb3, xf3, vb3, vf3 = xb2, xf2, vb2, vf2
+            xb2, xf2, vb2, vf2 = xb1, xf1, vb1, vf1
+            xb1, xf1, vb1, vf1 = xb, xf, vb, vf
         # Ground for the next step.
         if published and n == 0:
             active = True
@@ -311,11 +349,11 @@ def jump(p, published, rec, stride, out):
         x_min = min(x_min, xf)
         if active and xf != 0.0:
             z = abs(xf)
-            terms = ground_terms(z, radius)
-            fk = kgs * terms[3]
+            f_k, m_a, d_g = _ground_step(z, radius, gc)
+            fk = kgs * f_k
             kg = fk / z
-            dg = bgs * terms[6]
-            m_fn = M_FOOT_KG + terms[4]
+            dg = bgs * d_g
+            m_fn = M_FOOT_KG + m_a
             on = True
         else:
             kg = 0.0
@@ -341,8 +379,12 @@ def jump(p, published, rec, stride, out):
     if published:
         # Liftoff found at step n: stance keeps samples 0..n-2, flight restarts from sample n-2.
         n_lo = max(n - 2, 0)
-        src = s3 if n >= 2 else (s2 if n == 1 else s1)
-        xb, xf, vb, vf = src[0], src[1], src[2], src[3]
+        if n >= 2:
+            xb, xf, vb, vf = xb3, xf3, vb3, vf3
+        elif n == 1:
+            xb, xf, vb, vf = xb2, xf2, vb2, vf2
+        else:
+            xb, xf, vb, vf = xb1, xf1, vb1, vf1
         k_energy = K_COMPRESSION_N_PER_M
     else:
         n_lo = n
@@ -368,9 +410,9 @@ def jump(p, published, rec, stride, out):
             if not leg_ok(r):
                 singular = True
                 break
-            h, w = motor_powers(-f_leg, r, vb - vf)
-            heat += h * dt
-            mech += w * dt
+            h, w = _motor_energy(-f_leg, r, vb - vf, dt)
+            heat += h
+            mech += w
             n_samples += 1
         a_b = -f_leg / M_BODY_KG - G
         a_f = f_leg / M_FOOT_KG - G
@@ -402,9 +444,7 @@ def jump(p, published, rec, stride, out):
             if b_bad:
                 b_heat = b_mech = 0.0
             else:
-                b_heat, b_mech = motor_powers(-(k_energy * (xb - xf) + d_f * (vb - vf)), rn, vb - vf)
-                b_heat *= dt
-                b_mech *= dt
+                b_heat, b_mech = _motor_energy(-(k_energy * (xb - xf) + d_f * (vb - vf)), rn, vb - vf, dt)
             b_full = True
         else:
             apex = max(apex, xb)
@@ -432,14 +472,36 @@ def jump(p, published, rec, stride, out):
     return nrec
 
 
+@njit(cache=True)
+def jump(p, published, rec, stride, out):
+    """Simulate one jump with inputs p (IN_FIELDS) into out (OUT_FIELDS); returns rows recorded.
+
+    `published` switches on every bookkeeping quirk of the published code (simulator.md).
+    Every `stride`-th step (stride > 0) the start-of-step state and forces go to `rec`.
+    """
+    if published:
+        return _jump(p, True, rec, stride, out)
+    return _jump(p, False, rec, stride, out)
+
+
+@njit(inline="always")
+def _jump_rows(params, published, out, first, stop):
+    rec = np.empty((0, N_REC))
+    if published:
+        for i in range(first, stop):
+            _jump(params[i], True, rec, 0, out[i])
+    else:
+        for i in range(first, stop):
+            _jump(params[i], False, rec, 0, out[i])
+
+
 @njit(cache=True, parallel=True)
 def jump_batch(params, published):
     """All rows of params (n x IN_FIELDS) over the cores; returns n x OUT_FIELDS."""
     n = params.shape[0]
     out = np.empty((n, N_OUT))
     for i in prange(n):
-        rec = np.empty((0, N_REC))
-        jump(params[i], published, rec, 0, out[i])
+        _jump_rows(params, published, out, i, i + 1)
     return out
 
 
@@ -448,7 +510,5 @@ def jump_batch_serial(params, published):
     """Same as jump_batch on one thread, releasing the GIL (for Dask worker threads)."""
     n = params.shape[0]
     out = np.empty((n, N_OUT))
-    rec = np.empty((0, N_REC))
-    for i in range(n):
-        jump(params[i], published, rec, 0, out[i])
+    _jump_rows(params, published, out, 0, n)
     return out
