@@ -10,11 +10,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pandas as pd
 
 from hopstudy.errors import HopstudyError
-from hopstudy.protocol import Protocol
 from hopstudy.sim.model import SIMULATOR_VERSION, SimPoint, ground_power_grid, is_published, trajectory
 from hopstudy.sim.sweep import (
     DETAIL_COLUMNS,
@@ -28,6 +28,9 @@ from hopstudy.sim.sweep import (
 )
 from hopstudy.store import plan_sql, sim_sql
 from hopstudy.store.db import Warehouse
+
+if TYPE_CHECKING:
+    from hopstudy.protocol import Protocol  # pydantic and its plugin scan, not needed by `hopstudy sweep`
 
 NAMED_GRIDS = {"figure2": figure2_grid}
 # The example jumps are sampled every 0.2 ms: enough for the figures, a few thousand rows each.
