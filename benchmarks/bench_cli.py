@@ -33,6 +33,9 @@ COUNT = ("import sys, duckdb\n"
          "con = duckdb.connect(sys.argv[1], read_only=True)\n"
          "print(con.execute('SELECT count(*) FROM experiments').fetchone()[0])\n")
 READ_CSV = "import sys, pandas\nprint(len(pandas.read_csv(sys.argv[1], comment='#', encoding='latin-1')))\n"
+NUMBA_FLOOR = ("import numpy as np\n"
+               "from hopstudy.sim import kernel\n"
+               "kernel.jump_batch(np.array([[0.038, 835.36, 0.0, 1.0, 1.0, -1.0, 1e-6, 1e-3]]), False)\n")
 LOOP = ("import csv, sys, sim_oracle\n"
         "rows = list(csv.DictReader(open(sys.argv[1])))\n"
         "out = [sim_oracle.simulate(float(r['foot_radius_m']), float(r['extension_stiffness_n_per_m']),\n"
@@ -159,6 +162,28 @@ def main() -> None:
                        ratio=t_loop / t_sweep) + "   (baseline: the Python loop; ratio = how many times faster)")
         else:
             print(f"{'hopstudy sweep (20 jumps)':34s} {t_sweep:8.3f} s   (Python loop skipped)")
+        sweep_floors(tmp, grid, n)
+
+
+def sweep_floors(tmp: Path, grid: Path, n: int) -> None:
+    """Where a sweep process's time goes: processes that only start Python, import pandas, or import
+    numba and make the first call of a cached kernel (a 1 ms jump), and the 20 jumps in a warm process."""
+    from hopstudy.sim.sweep import read_grid, run_sweep
+
+    t_python = best([sys.executable, "-c", "pass"], tmp, n)
+    t_pandas = best([sys.executable, "-c", "import pandas"], tmp, n)
+    t_numba = best([sys.executable, "-c", NUMBA_FLOOR], tmp, n)
+    table = read_grid(grid)
+    run_sweep(table, progress=False)
+    t_sim = min(_timed(lambda: run_sweep(table, progress=False)) for _ in range(n))
+    print(f"{'  of which, as processes:':34s} python {t_python:.3f} s, import pandas {t_pandas:.3f} s, "
+          f"numba + first call of the cached kernel {t_numba:.3f} s; the 20 jumps warm {t_sim:.3f} s")
+
+
+def _timed(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
 
 
 if __name__ == "__main__":
