@@ -484,31 +484,27 @@ def jump(p, published, rec, stride, out):
     return _jump(p, False, rec, stride, out)
 
 
-@njit(inline="always")
-def _jump_rows(params, published, out, first, stop):
+@njit(cache=True, nogil=True)
+def jump_batch_serial(params, published):
+    """All rows of params (n x IN_FIELDS) on one thread, releasing the GIL (for Dask worker threads);
+    returns n x OUT_FIELDS. Each mode's loop is compiled with the recording switched off."""
+    n = params.shape[0]
+    out = np.empty((n, N_OUT))
     rec = np.empty((0, N_REC))
     if published:
-        for i in range(first, stop):
+        for i in range(n):
             _jump(params[i], True, rec, 0, out[i])
     else:
-        for i in range(first, stop):
+        for i in range(n):
             _jump(params[i], False, rec, 0, out[i])
+    return out
 
 
 @njit(cache=True, parallel=True)
 def jump_batch(params, published):
-    """All rows of params (n x IN_FIELDS) over the cores; returns n x OUT_FIELDS."""
+    """Same as jump_batch_serial over the cores."""
     n = params.shape[0]
     out = np.empty((n, N_OUT))
     for i in prange(n):
-        _jump_rows(params, published, out, i, i + 1)
-    return out
-
-
-@njit(cache=True, nogil=True)
-def jump_batch_serial(params, published):
-    """Same as jump_batch on one thread, releasing the GIL (for Dask worker threads)."""
-    n = params.shape[0]
-    out = np.empty((n, N_OUT))
-    _jump_rows(params, published, out, 0, n)
+        out[i] = jump_batch_serial(params[i:i + 1], published)[0]
     return out

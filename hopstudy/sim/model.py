@@ -113,7 +113,7 @@ def result_from_row(out: np.ndarray) -> JumpResult:
 
 def simulate_jump(point: SimPoint, mode: str = "paper") -> JumpResult:
     """Simulate one jump of `point` in `mode`."""
-    out = kernel.jump_batch(point.as_row()[None, :], is_published(mode))
+    out = kernel.jump_batch_serial(point.as_row()[None, :], is_published(mode))
     return result_from_row(out[0])
 
 
