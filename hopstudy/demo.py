@@ -98,18 +98,23 @@ class DemoResult:
 
 def find_protocol(workdir: Path, name: str | Path = PROTOCOL_NAME) -> Path:
     """A protocol file: `name` as a path if it is one, else under the working directory's `protocols/`,
-    else among the protocols shipped beside the package (the paper's by default)."""
+    else among the protocols shipped beside the package (the paper's by default); a bare name may leave
+    out `.toml` (`sand-soft-springs`)."""
     import hopstudy
 
     given = Path(name)
+    shipped = Path(hopstudy.__file__).resolve().parent / "data"
+    names = [given.name] + ([given.name + ".toml"] if given.suffix != ".toml" else [])
     candidates = [given, workdir / given] if given.name != str(given) or given.is_file() else []
-    candidates += [workdir / "protocols" / given.name, Path.cwd() / "protocols" / given.name,
-                   Path(hopstudy.__file__).resolve().parent.parent / "protocols" / given.name,
-                   Path(hopstudy.__file__).resolve().parent / "data" / given.name]
+    for n in names:
+        candidates += [workdir / "protocols" / n, Path.cwd() / "protocols" / n,
+                       Path(hopstudy.__file__).resolve().parent.parent / "protocols" / n, shipped / n]
     for c in candidates:
         if c.is_file():
             return c
-    raise HopstudyError(f"{name}: not found (as a path, under ./protocols or beside the hopstudy package)")
+    known = ", ".join(sorted(p.stem for p in shipped.glob("*.toml")))
+    raise HopstudyError(f"{name}: not found (as a path, under ./protocols or beside the hopstudy package;"
+                        f" shipped: {known})")
 
 
 def _is_paper(protocol_path: Path) -> bool:

@@ -136,3 +136,20 @@ def test_second_protocol_report_has_its_own_counts_and_verdicts():
     for sentence in ("Does active damping save energy? Yes:", "The design has a single foot (38 mm)",
                      "One-way ANOVA across the 2 AD coefficients", "= 9 conditions."):
         assert sentence in pdf, sentence
+
+
+def test_a_shipped_protocol_is_found_by_its_name_from_any_folder(tmp_path, monkeypatch):
+    """`hopstudy demo --protocol sand-soft-springs` from an empty folder finds the shipped file (the
+    `.toml` may be left out); an unknown name says which protocols are shipped."""
+    import pytest
+
+    from hopstudy.demo import find_protocol
+    from hopstudy.errors import HopstudyError
+
+    monkeypatch.chdir(tmp_path)
+    for name in ("sand-soft-springs", "sand-soft-springs.toml"):
+        found = find_protocol(tmp_path, name)
+        assert found.name == "sand-soft-springs.toml" and found.read_bytes() == PROTOCOL.read_bytes()
+    with pytest.raises(HopstudyError, match=r"^sand-soft: not found .*shipped: roberts-koditschek-2021,"
+                                            r" sand-soft-springs\)$"):
+        find_protocol(tmp_path, "sand-soft")
