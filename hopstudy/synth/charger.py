@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hopstudy.errors import HopstudyError
 from hopstudy.ingest.icharger import checksum
 
 MODELS = {6: ("406DUO", "V2.19", "V2.01"), 8: ("4010DUO", "V3.10", "V1.1"), 10: ("308DUO", "V3.18", "V2.0")}
@@ -59,6 +60,26 @@ def _record(fields: list[int]) -> bytes:
     return body + str(checksum(body)).encode("ascii")
 
 
+def _records(fields: np.ndarray, eol: bytes) -> tuple[np.ndarray, np.ndarray]:
+    """OpenFormat records `$f1;f2;...;checksum` + eol of the rows of `fields` (non-negative ints),
+    vectorised; returns the bytes and where each record starts (and the last ends). The checksum is
+    the XOR of each record's bytes from `$` through the last `;`, as `checksum` computes it."""
+    from hopstudy.synth.rows import IntRows
+
+    n, width = fields.shape
+    if n and fields.min() < 0:
+        raise HopstudyError(f"charger: a record field below zero ({int(fields.min())}) is not a charge curve's")
+
+    def columns(a: int, b: int) -> list[np.ndarray]:
+        return [fields[a:b, j] for j in range(width)]
+
+    body = IntRows(columns, n, width, prefix=b"$", seps=[b";"] * width)
+    xor = np.bitwise_xor.reduceat(body.buffer, body.offsets[:-1]) if n else np.zeros(0, dtype=np.uint8)
+    lines = IntRows(lambda a, b: [*columns(a, b), xor[a:b]], n, width + 1, prefix=b"$",
+                    seps=[b";"] * width + [eol])
+    return lines.buffer, lines.offsets
+
+
 def write_icharger(path: str | Path, charged_mah: int, *, seed: int, cell_slots: int = 6, channel: int = 1,
                    header: str | None = "nul", crlf: bool = True, cells: int = 4, target_v: float = 15.4,
                    finished_records: int = 0) -> float:
@@ -66,31 +87,48 @@ def write_icharger(path: str | Path, charged_mah: int, *, seed: int, cell_slots:
     rng = np.random.default_rng(seed)
     curve = charge_curve(charged_mah, rng, cells=cells, target_v=target_v)
     eol = b"\r\n" if crlf else b"\n"
-    lines: list[bytes] = []
+    pieces: list = []
     if header is not None:
         model, fw, hw = MODELS.get(cell_slots, MODELS[6])
         sn = f"SN:{rng.integers(10**9, 10**10)}"
         text = f"@Model:{model}; Fireware:{fw}; Hardware:{hw}; {sn}".encode("ascii")
-        lines += [text + (b"\x00" if header == "nul" else b""), b""]
+        pieces.append(text + (b"\x00" if header == "nul" else b"") + eol + eol)
     temp = int(rng.integers(250, 300))
     vin = int(rng.integers(23500, 27200))
     balance = rng.normal(0, 2.0, cells)
-    for k in range(curve.time_s.size):
-        t_ms = int(curve.time_s[k] * 1000)
-        cell_mv = np.rint(curve.pack_v[k] * 1000 / cells + balance).astype(int)
-        cells_f = list(cell_mv) + [0] * (cell_slots - cells)
-        vbat = int(np.rint(curve.pack_v[k] * 1000))
-        lines.append(_record([channel, 1, t_ms, 1, 0, int(np.rint(curve.current_a[k] * 100)), vin, vbat,
-                              int(curve.capacity_mah[k]), temp + k // 60, 0] + [int(c) for c in cells_f]))
-        if k and k % 120 == 0:
-            ir = [int(v) for v in rng.integers(3, 9, cells)] + [0] * (cell_slots - cells)
-            lines.append(_record([channel, 128, t_ms, sum(ir)] + ir[: cell_slots - 2] + [int(rng.integers(20, 40))]))
+    n = curve.time_s.size
+    spare = max(cell_slots - cells, 0)
+    t_ms = (curve.time_s * 1000).astype(np.int64)
+    k = np.arange(n)
+    cell_mv = np.rint(curve.pack_v[:, None] * 1000 / cells + balance).astype(np.int64)
+    main = np.column_stack([np.full(n, channel), np.ones(n, np.int64), t_ms, np.ones(n, np.int64),
+                            np.zeros(n, np.int64), np.rint(curve.current_a * 100).astype(np.int64),
+                            np.full(n, vin), np.rint(curve.pack_v * 1000).astype(np.int64),
+                            curve.capacity_mah.astype(np.int64), temp + k // 60, np.zeros(n, np.int64),
+                            cell_mv, np.zeros((n, spare), np.int64)])
+    # Every 120 s an internal-resistance record (mode 128) follows the data record.
+    ir_at = np.arange(120, n, 120)
+    ir_rows = []
+    for at in ir_at.tolist():
+        ir = [int(v) for v in rng.integers(3, 9, cells)] + [0] * spare
+        ir_rows.append([channel, 128, int(t_ms[at]), sum(ir)] + ir[: cell_slots - 2] + [int(rng.integers(20, 40))])
     end_v = float(np.rint(curve.pack_v[-1] * 1000)) / 1000.0
-    for j in range(finished_records):
-        t_ms = int((curve.time_s[-1] + 1 + j) * 1000)
-        lines.append(_record([channel, 6, t_ms, 1, 0, 0, vin, int(end_v * 1000), charged_mah, temp, 0]
-                             + [int(end_v * 1000 / cells)] * cells + [0] * (cell_slots - cells)))
-    Path(path).write_bytes(eol.join(lines) + eol)
+    finished = [[channel, 6, int((curve.time_s[-1] + 1 + j) * 1000), 1, 0, 0, vin, int(end_v * 1000), charged_mah,
+                 temp, 0] + [int(end_v * 1000 / cells)] * cells + [0] * spare for j in range(finished_records)]
+    main_text, main_at = _records(main, eol)
+    text = memoryview(main_text)
+    cursor = 0
+    if ir_rows:
+        ir_text, ir_starts = _records(np.array(ir_rows, dtype=np.int64), eol)
+        ir_view = memoryview(ir_text)
+        for m, at in enumerate(ir_at.tolist()):
+            pieces += [text[cursor: main_at[at + 1]], ir_view[ir_starts[m]: ir_starts[m + 1]]]
+            cursor = int(main_at[at + 1])
+    pieces.append(text[cursor:])
+    if finished:
+        pieces.append(_records(np.array(finished, dtype=np.int64), eol)[0])
+    with Path(path).open("wb") as fh:
+        fh.writelines(pieces)
     return end_v
 
 

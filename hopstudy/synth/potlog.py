@@ -13,6 +13,7 @@ after a reboot, segment k's `t_s` is its `t_ms / 1000` plus (last `t_s` of segme
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta, timezone
@@ -21,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from hopstudy.errors import HopstudyError
+from hopstudy.synth.rows import BLOCK_ROWS, IntRows
 
 G_M_PER_S2 = 9.81
 COUNTS_PER_M = 6826.67
@@ -244,88 +246,88 @@ def _hand_wobble(rng: np.random.Generator):
     return wobble
 
 
+# Controller mode in each phase: 0 held or resting, 1 falling, in compression, flying or caught, 2 extending.
+_PHASE_MODE = (0, 0, 0, 1, 1, 2, 1, 1, 1, 0)
+_RAMPED = (_LOWER, _COMPRESS, _EXTEND, _RAISE)  # phases shaped by the fraction of the phase gone by
+
+
 def _top_height(t: np.ndarray, plan: _Plan, wobble) -> tuple[np.ndarray, np.ndarray]:
-    """Height of the robot's top and the controller mode at physical times `t` (sorted)."""
+    """Height of the robot's top and the controller mode at physical times `t` (sorted), computed over
+    the runs of samples that fall in one phase of one jump (each sample's value is what it would be
+    alone: the run only makes that phase's constants scalars)."""
     n = len(plan.hold)
     g = G_M_PER_S2
     b = plan.bounds
     flat = b[:, :_N_PHASES].ravel()
-    idx = np.searchsorted(flat, t, side="right") - 1
-    after_all = t >= b[-1, -1]
-    idx = np.clip(idx, 0, flat.size - 1)
-    jump = idx // _N_PHASES
-    phase = idx % _N_PHASES
-    start = flat[idx]
-    end = np.where(phase < _N_PHASES - 1, flat[np.minimum(idx + 1, flat.size - 1)], b[jump, -1])
-    tau = t - start
-    s = np.clip(tau / np.maximum(end - start, 1e-12), 0.0, 1.0)
-    jit = wobble(t)
-    h = np.empty_like(t)
-    mode = np.zeros(t.shape, dtype=np.int64)
-
-    def put(ph, values_fn, mode_value=0):
-        sel = np.flatnonzero(phase == ph)
-        if sel.size:
-            h[sel] = values_fn(sel, jump[sel])
-            mode[sel] = mode_value
-
-    put(_REST, lambda i, k: plan.clamp[k])
-    put(_LOWER, lambda i, k: _cosine_ramp(plan.clamp[k], plan.hold[k], s[i]) + jit[i] * s[i])
-    put(_HOLD, lambda i, k: plan.hold[k] + jit[i])
-    put(_FALL, lambda i, k: plan.release[k] - 0.5 * g * tau[i] ** 2, 1)
+    if np.all(flat[1:] >= flat[:-1]):
+        starts = np.searchsorted(t, flat, side="left")
+        starts[0] = 0
+        runs = [(j, int(starts[j]), int(starts[j + 1]) if j + 1 < flat.size else t.size) for j in range(flat.size)]
+    else:  # phases out of order: each sample's phase is the last boundary at or before it
+        idx = np.clip(np.searchsorted(flat, t, side="right") - 1, 0, flat.size - 1)
+        cuts = [0, *(np.flatnonzero(idx[1:] != idx[:-1]) + 1).tolist(), t.size]
+        runs = [(int(idx[a]), a, c) for a, c in itertools.pairwise(cuts)]
     comp_len = b[:, _COMPRESS + 1] - b[:, _COMPRESS]
     ext_len = b[:, _EXTEND + 1] - b[:, _EXTEND]
-    put(_COMPRESS, lambda i, k: _hermite(plan.touchdown[k], -plan.v_td[k] * comp_len[k], plan.bottom[k], 0.0, s[i]), 1)
-    put(_EXTEND, lambda i, k: _hermite(plan.bottom[k], 0.0, plan.liftoff[k], plan.v_lo[k] * ext_len[k], s[i]), 2)
-    put(_FLIGHT, lambda i, k: plan.liftoff[k] + plan.v_lo[k] * tau[i] - 0.5 * g * tau[i] ** 2, 1)
     dec_len = b[:, _CATCH + 1] - b[:, _CATCH]
     v_catch = (plan.hand_top - plan.catch_top) * 2.0 / dec_len
-    put(_CATCH, lambda i, k: np.where(
-        plan.missed[k], _hermite(plan.catch_top[k], -plan.v_land[k] * dec_len[k], plan.bed_rest[k], 0.0, s[i]),
-        plan.catch_top[k] + v_catch[k] * tau[i] - 0.5 * v_catch[k] / dec_len[k] * tau[i] ** 2), 1)
     w_hand = wobble(b[:, _HAND])
     w_raise = wobble(b[:, _RAISE])
     resting = np.where(plan.missed, 0.0, 0.5)  # in the bed the hand's wobble does not reach the robot
-    put(_HAND, lambda i, k: plan.hand_top[k] + resting[k] * (jit[i] - w_hand[k]), 1)
     hand_end = plan.hand_top + resting * (w_raise - w_hand)
-    put(_RAISE, lambda i, k: _cosine_ramp(hand_end[k], plan.clamp[k + 1], s[i])
-        + resting[k] * (jit[i] - w_raise[k]) * (1 - s[i]))
-    if after_all.any():
-        h[after_all] = plan.clamp[n]
-        mode[after_all] = 0
+    h = np.empty_like(t)
+    mode = np.empty(t.shape, dtype=np.uint8)
+    for j, a, c in runs:
+        if a >= c:
+            continue
+        k, ph = divmod(j, _N_PHASES)
+        start = flat[j]
+        end = flat[j + 1] if ph < _N_PHASES - 1 else b[k, -1]
+        tt = t[a:c]
+        tau = tt - start
+        if ph in _RAMPED or (ph == _CATCH and plan.missed[k]):
+            s = np.clip(tau / np.maximum(end - start, 1e-12), 0.0, 1.0)
+        if ph == _REST:
+            out = plan.clamp[k]
+        elif ph == _LOWER:
+            out = _cosine_ramp(plan.clamp[k], plan.hold[k], s) + wobble(tt) * s
+        elif ph == _HOLD:
+            out = plan.hold[k] + wobble(tt)
+        elif ph == _FALL:
+            out = plan.release[k] - 0.5 * g * tau**2
+        elif ph == _COMPRESS:
+            out = _hermite(plan.touchdown[k], -plan.v_td[k] * comp_len[k], plan.bottom[k], 0.0, s)
+        elif ph == _EXTEND:
+            out = _hermite(plan.bottom[k], 0.0, plan.liftoff[k], plan.v_lo[k] * ext_len[k], s)
+        elif ph == _FLIGHT:
+            out = plan.liftoff[k] + plan.v_lo[k] * tau - 0.5 * g * tau**2
+        elif ph == _CATCH and plan.missed[k]:
+            out = _hermite(plan.catch_top[k], -plan.v_land[k] * dec_len[k], plan.bed_rest[k], 0.0, s)
+        elif ph == _CATCH:
+            out = plan.catch_top[k] + v_catch[k] * tau - 0.5 * v_catch[k] / dec_len[k] * tau**2
+        elif ph == _HAND:
+            out = plan.hand_top[k] + resting[k] * (wobble(tt) - w_hand[k])
+        else:
+            out = (_cosine_ramp(hand_end[k], plan.clamp[k + 1], s)
+                   + resting[k] * (wobble(tt) - w_raise[k]) * (1 - s))
+        h[a:c] = out
+        mode[a:c] = _PHASE_MODE[ph]
+    after_all = t >= b[-1, -1]
+    h[after_all] = plan.clamp[n]
+    mode[after_all] = 0
     return h, mode
 
 
-def _digits(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Right-aligned ASCII digits (N, W) of non-negative ints and the mask of significant ones."""
-    v = np.asarray(values).astype(np.uint32)
-    width = len(str(int(v.max()))) if v.size else 1
-    chars = np.empty((v.size, width), dtype=np.uint8)
-    ndig = np.ones(v.size, dtype=np.int64)
-    for w in range(width - 1, -1, -1):
-        q = v // 10
-        chars[:, w] = (v - q * 10).astype(np.uint8) + 48
-        v = q
-        if w:
-            ndig += v > 0
-    mask = np.arange(width)[None, :] >= (width - ndig)[:, None]
-    return chars, mask
-
-
-def format_rows(columns: Sequence[np.ndarray]) -> tuple[bytes, np.ndarray]:
-    """CSV rows `a,b,c\\n` of non-negative ints, vectorised; returns the bytes and each row's length."""
-    n = len(columns[0])
-    parts, masks = [], []
-    for j, col in enumerate(columns):
-        d, m = _digits(np.asarray(col))
-        parts.append(d)
-        masks.append(m)
-        sep = np.full((n, 1), ord("," if j < len(columns) - 1 else "\n"), dtype=np.uint8)
-        parts.append(sep)
-        masks.append(np.ones((n, 1), dtype=bool))
-    chars = np.concatenate(parts, axis=1)
-    mask = np.concatenate(masks, axis=1)
-    return chars[mask].tobytes(), mask.sum(axis=1)
+def _board_samples(n_board: int, rate_hz: int, plan: _Plan, wobble, counts_per_m: float, zero_counts: int,
+                   noise: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """ADC counts and controller mode of every board sample."""
+    top, mode = _top_height(np.arange(n_board) / rate_hz, plan, wobble)
+    counts = np.empty(n_board, dtype=np.uint16)
+    for a in range(0, n_board, BLOCK_ROWS):
+        b = min(a + BLOCK_ROWS, n_board)
+        block = np.rint(top[a:b] * counts_per_m + zero_counts + noise[a:b])
+        counts[a:b] = np.clip(block, 0, 4095, out=block)
+    return counts, mode
 
 
 def write_pot_log(
@@ -360,10 +362,8 @@ def write_pot_log(
     plan = _plan(apex, duration_s, com_offset_m, start_mark_m, rng, wobble, catch_after_apex_s,
                  damage.missed_catches, damage.releases_off_mark_m)
     n_board = round(duration_s * rate_hz)
-    t_phys = np.arange(n_board) / rate_hz
-    top, mode = _top_height(t_phys, plan, wobble)
-    counts = np.rint(top * counts_per_m + zero_counts + rng.normal(0.0, noise_counts, n_board))
-    counts = np.clip(counts, 0, 4095).astype(np.int64)
+    counts, mode = _board_samples(n_board, rate_hz, plan, wobble, counts_per_m, zero_counts,
+                                  rng.normal(0.0, noise_counts, n_board))
 
     windows = plan.bounds[:, [_FALL, _CATCH]]  # physical release .. catch
 
@@ -376,10 +376,6 @@ def write_pot_log(
     if damage.seq_wrap_at_s is not None:
         seq_start = (SEQ_MODULO - round(damage.seq_wrap_at_s * rate_hz)) % SEQ_MODULO
     keep = np.ones(n_board, dtype=bool)
-    segment = np.zeros(n_board, dtype=np.int64)
-    board_index = np.arange(n_board, dtype=np.int64)
-    seq = (seq_start + board_index) % SEQ_MODULO
-    t_ms = damage.t_ms_start + board_index
     reboot_first = None
     if damage.reboot_at_s is not None:
         i0 = round(damage.reboot_at_s * rate_hz)
@@ -387,10 +383,17 @@ def write_pot_log(
         if not (0 < i0 < i1 < n_board):
             raise HopstudyError("potlog: reboot must fall inside the log")
         keep[i0:i1] = False
-        segment[i1:] = 1
-        seq[i1:] = (board_index[i1:] - i1) % SEQ_MODULO
-        t_ms[i1:] = damage.reboot_t_ms + board_index[i1:] - i1
         reboot_first = i1
+
+    def seq_t_ms(board_index):
+        """The board's packet number and clock of board samples (ints or an int64 array)."""
+        seq = (seq_start + board_index) % SEQ_MODULO
+        t_ms = damage.t_ms_start + board_index
+        if reboot_first is not None:
+            after = board_index >= reboot_first
+            seq = np.where(after, (board_index - reboot_first) % SEQ_MODULO, seq)
+            t_ms = np.where(after, damage.reboot_t_ms + board_index - reboot_first, t_ms)
+        return seq, t_ms
 
     def avoid_windows(margin_s: float) -> np.ndarray:
         ok = np.ones(n_board, dtype=bool)
@@ -408,27 +411,33 @@ def write_pot_log(
             raise HopstudyError(f"potlog: drops_in_jumps names jump {k}, log has {n_jumps}")
         a, b = windows[k - 1]
         drop_starts.append(int(rng.uniform(a + 0.01, b - 0.01) * rate_hz))
-    free = np.flatnonzero(avoid_windows(0.5))
-    drop_starts += [int(i) for i in rng.choice(free, damage.drops_outside, replace=False)]
+    if damage.drops_outside:
+        free = np.flatnonzero(avoid_windows(0.5))
+        drop_starts += [int(i) for i in rng.choice(free, damage.drops_outside, replace=False)]
     drop_starts += [round(t * rate_hz) for t in damage.drops_at_s]
     for i in drop_starts:
         keep[i: i + damage.drop_packets] = False
 
     rows = np.flatnonzero(keep)
-    seg_rows = segment[rows]
-    # The ingest's timeline.
-    t_s_rows = t_ms[rows] / 1000.0
-    seg_start_s = [float(t_s_rows[0])]
-    phys_to_ts = [(t_phys[rows[0]], t_s_rows[0])]
-    if reboot_first is not None:
-        first1 = np.searchsorted(rows, reboot_first)
-        offset = t_s_rows[first1 - 1] + 0.001
-        t_s_rows[first1:] += offset
-        seg_start_s.append(float(t_s_rows[first1]))
-        phys_to_ts.append((t_phys[rows[first1]], t_s_rows[first1]))
+    # The ingest's timeline: t_ms / 1000, after a reboot shifted to follow on from the last sample before it.
+    first1 = None if reboot_first is None else int(np.searchsorted(rows, reboot_first))
+
+    def t_s_row(pos: int) -> float:
+        t_s = int(seq_t_ms(rows[pos])[1]) / 1000.0
+        return t_s if first1 is None or pos < first1 else t_s + offset
+
+    def segment_of(row: int) -> int:
+        return int(reboot_first is not None and row >= reboot_first)
+
+    seg_start_s = [float(t_s_row(0))]
+    phys_to_ts = [(rows[0] / rate_hz, t_s_row(0))]
+    if first1 is not None:
+        offset = t_s_row(first1 - 1) + 0.001
+        seg_start_s.append(float(t_s_row(first1)))
+        phys_to_ts.append((rows[first1] / rate_hz, t_s_row(first1)))
 
     def to_ts(tp: float) -> tuple[float, int]:
-        seg = 1 if (reboot_first is not None and tp >= t_phys[reboot_first]) else 0
+        seg = 1 if (reboot_first is not None and tp >= reboot_first / rate_hz) else 0
         p0, s0 = phys_to_ts[seg]
         return float(tp - p0 + s0), seg
 
@@ -438,18 +447,26 @@ def write_pot_log(
         if pos == 0 or pos >= rows.size:
             continue
         before, after = rows[pos - 1], rows[pos]
-        drops.append(DropTruth(float(t_s_rows[pos - 1]), float(t_s_rows[pos]), int(after - before - 1),
-                               int(seg_rows[pos]), in_window(t_phys[i])))
+        drops.append(DropTruth(float(t_s_row(pos - 1)), float(t_s_row(pos)), int(after - before - 1),
+                               segment_of(rows[pos]), in_window(i / rate_hz)))
 
     # Lines, then line damage spliced in outside the windows.
-    cols = [seq[rows], t_ms[rows], counts[rows]] + ([mode[rows]] if mode_column else [])
-    body, lengths = format_rows(cols)
-    offsets = np.concatenate([[0], np.cumsum(lengths)])
+    every_row = rows.size == n_board
+
+    def block(a: int, b: int) -> list[np.ndarray]:
+        board_index = np.arange(a, b) if every_row else rows[a:b]
+        pick = slice(a, b) if every_row else board_index
+        return [*seq_t_ms(board_index), counts[pick]] + ([mode[pick]] if mode_column else [])
+
+    body = IntRows(block, rows.size, 4 if mode_column else 3)
+    offsets = body.offsets
     n_rows = rows.size
-    free_rows = np.flatnonzero(avoid_windows(0.3)[rows])
-    free_rows = free_rows[(free_rows > 0) & (free_rows < n_rows - 3)]
     n_line_damage = damage.merged_lines + damage.non_ascii_lines + damage.non_numeric_lines
-    chosen = np.sort(rng.choice(free_rows, n_line_damage, replace=False)) if n_line_damage else np.array([], int)
+    chosen = np.array([], int)
+    if n_line_damage:
+        free_rows = np.flatnonzero(avoid_windows(0.3)[rows])
+        free_rows = free_rows[(free_rows > 0) & (free_rows < n_rows - 3)]
+        chosen = np.sort(rng.choice(free_rows, n_line_damage, replace=False))
     # Keep chosen rows apart so a merge never swallows another damaged row.
     if chosen.size and np.any(np.diff(chosen) < 3):
         chosen = chosen[np.r_[True, np.diff(chosen) >= 3]]
@@ -461,7 +478,8 @@ def write_pot_log(
             if not 1 <= k <= n_jumps:
                 raise HopstudyError(f"potlog: damaged_in_jumps names jump {k}, log has {n_jumps}")
             a, b = windows[k - 1]
-            window_rows = np.flatnonzero((t_phys[rows] > a + 0.01) & (t_phys[rows] < b - 0.01))
+            t_rows = rows / rate_hz
+            window_rows = np.flatnonzero((t_rows > a + 0.01) & (t_rows < b - 0.01))
             inside.append(int(rng.choice(window_rows)))
         keep_out = ~np.isin(chosen, np.concatenate([np.asarray(inside) + d for d in (-2, -1, 0, 1, 2)]))
         pairs = sorted([(int(r), str(kd)) for r, kd in zip(chosen[keep_out], list(kinds[keep_out]))]
@@ -470,7 +488,7 @@ def write_pot_log(
         kinds = np.array([kd for _, kd in pairs], dtype=object)
 
     def row_text(r: int) -> str:
-        return body[offsets[r]: offsets[r + 1]].decode("ascii").rstrip("\n")
+        return body.row(r).decode("ascii").rstrip("\n")
 
     replacements: dict[int, tuple[bytes, int, str]] = {}  # first row -> (bytes, rows consumed, reason)
     for r, kind in zip(chosen.tolist(), kinds.tolist()):
@@ -500,13 +518,14 @@ def write_pot_log(
         + ("seq,t_ms,counts,mode\n" if mode_column else "seq,t_ms,counts\n")
     ).encode("ascii")
     pieces = [header]
+    text_of = memoryview(body.buffer)
     damaged: list[DamagedLine] = []
     bad_rows: list[int] = []
     cursor = 0
     line_no = HEADER_LINES
     for r in sorted(replacements):
         text, consumed, reason = replacements[r]
-        pieces.append(body[offsets[cursor]: offsets[r]])
+        pieces.append(text_of[offsets[cursor]: offsets[r]])
         line_no += r - cursor + 1
         pieces.append(text)
         damaged.append(DamagedLine(line_no, reason))
@@ -515,16 +534,17 @@ def write_pot_log(
     n_lines = line_no - HEADER_LINES + (n_rows - cursor)
     if damage.truncated_last_line:
         last = n_rows - 1
-        pieces.append(body[offsets[cursor]: offsets[last]])
-        full = body[offsets[last]: offsets[last + 1]]
+        pieces.append(text_of[offsets[cursor]: offsets[last]])
+        full = text_of[offsets[last]: offsets[last + 1]]
         pieces.append(full[: max(1, len(full) // 2)])
         damaged.append(DamagedLine(HEADER_LINES + n_lines, "truncated last line"))
         bad_rows.append(last)
     else:
-        pieces.append(body[offsets[cursor]:])
-    Path(path).write_bytes(b"".join(pieces))
+        pieces.append(text_of[offsets[cursor]:])
+    with Path(path).open("wb") as fh:
+        fh.writelines(pieces)
 
-    bad_phys = t_phys[rows[bad_rows]] if bad_rows else np.array([])
+    bad_phys = rows[bad_rows] / rate_hz if bad_rows else np.array([])
     jumps = []
     for k in range(n_jumps):
         b = plan.bounds[k]

@@ -19,7 +19,6 @@ import numpy as np
 import pandas as pd
 
 from hopstudy.protocol import Protocol
-from hopstudy.synth.charger import write_icharger, write_logview_csv
 
 SHEET_COLUMNS = ["experiment_id", "date", "charged_mah", "charger_log", "pot_log", "starts", "jumps",
                  "duration_min", "rail_ok", "oiled", "notes", "code", "foot_radius_m", "extension_gain",
@@ -103,11 +102,15 @@ def _apex_mean_m(row, effects: StudyEffects) -> float:
 def write_study(out_dir: str | Path, plan, protocol: Protocol, seed: int, effects: StudyEffects = StudyEffects(),
                 *, start_date: dt.date = dt.date(2021, 3, 1), pot_duration_s: float | None = None,
                 pot_jumps: int | None = None, pot_every: int = 1, damage_every: int = 4,
-                charger_share: float = 0.8, logview_share: float = 0.25) -> StudyTruth:
+                charger_share: float = 0.8, logview_share: float = 0.25, workers: int | None = None) -> StudyTruth:
     """Write sheet.csv, passive.csv, charger/ and pot/ under out_dir; returns the truth.
 
     `pot_duration_s` None writes no pot logs; 720 writes full-length 12-minute logs (720,000 lines).
+    The charger and pot logs are written on `workers` processes (default: every core; 1: in this
+    process); the bytes are the same whatever the number.
     """
+    from hopstudy.synth.files import FileJob, write_files
+
     out = Path(out_dir)
     (out / "charger").mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
@@ -130,9 +133,10 @@ def write_study(out_dir: str | Path, plan, protocol: Protocol, seed: int, effect
     day_noise = {d: rng.normal(0, effects.day_sd_j) for d in slots["day"].unique()}
     nonpositive = set(rng.choice(len(slots), effects.nonpositive_experiments, replace=False).tolist()) \
         if effects.nonpositive_experiments else set()
-    pot_truths: dict = {}
-    damaged: dict = {}
     rows, truth = [], []
+    jobs: list[FileJob] = []
+    charger_job: dict[int, int] = {}  # truth row -> its charger job
+    pot_job: dict[str, int] = {}  # experiment -> its pot job
     potlog = None
     if pot_duration_s is not None:
         from hopstudy.synth import potlog
@@ -157,14 +161,16 @@ def write_study(out_dir: str | Path, plan, protocol: Protocol, seed: int, effect
         if rng.random() < charger_share:
             if rng.random() < logview_share:
                 name = f"charger/{exp}.csv"
-                end_v = write_logview_csv(out / name, charged, seed=seed * 7919 + i, target_v=target_v)
+                charger_job[len(truth)] = len(jobs)
+                jobs.append(FileJob("logview", out / name, (charged,), {"seed": seed * 7919 + i, "target_v": target_v}))
                 fmt = "logview"
             else:
                 slots_n, channel, header, crlf = VARIANTS[int(rng.integers(len(VARIANTS)))]
                 name = f"charger/{exp}[Storage_CH{channel}].txt"
-                end_v = write_icharger(out / name, charged, seed=seed * 7919 + i, cell_slots=slots_n,
-                                       channel=channel, header=header, crlf=crlf, target_v=target_v,
-                                       finished_records=int(rng.integers(0, 3)))
+                charger_job[len(truth)] = len(jobs)
+                jobs.append(FileJob("icharger", out / name, (charged,), {
+                    "seed": seed * 7919 + i, "cell_slots": slots_n, "channel": channel, "header": header, "crlf": crlf,
+                    "target_v": target_v, "finished_records": int(rng.integers(0, 3))}))
                 fmt = f"icharger-{slots_n}cells-ch{channel}-{header or 'noheader'}-{'crlf' if crlf else 'lf'}"
             row["charger_log"] = name
         else:
@@ -179,11 +185,10 @@ def write_study(out_dir: str | Path, plan, protocol: Protocol, seed: int, effect
                                           non_ascii_lines=1, non_numeric_lines=1, truncated_last_line=True)
             elif damage_every and k % damage_every == 2:
                 damage = potlog.PotDamage(reboot_at_s=pot_duration_s * 0.55, drops_outside=1)
-            pt = potlog.write_pot_log(out / name, exp, apex_com_m=potlog.parametric_apex_com_m(
-                                          n_j, seed + i, _apex_mean_m(s, effects), effects.apex_sd_m),
-                                      seed=seed * 104729 + i, duration_s=pot_duration_s, damage=damage)
-            pot_truths[exp] = pt
-            damaged[str((out / name).resolve())] = len(pt.damaged_lines)
+            pot_job[exp] = len(jobs)
+            jobs.append(FileJob("pot", out / name, (exp,), {
+                "apex_com_m": potlog.parametric_apex_com_m(n_j, seed + i, _apex_mean_m(s, effects), effects.apex_sd_m),
+                "seed": seed * 104729 + i, "duration_s": pot_duration_s, "damage": damage}))
             row["pot_log"] = name
         rows.append(row)
         passive_fit = a + b * duration
@@ -195,6 +200,11 @@ def write_study(out_dir: str | Path, plan, protocol: Protocol, seed: int, effect
                       "joules_per_jump": corrected * 3.6 * volts / jumps if ok else None,
                       "status": "ok" if ok else "excluded_nonpositive_charge", "true_joules_per_jump": j_true,
                       "charger_format": fmt, "charge_end_voltage_v": end_v})
+    written = write_files(jobs, workers)
+    for row_index, job_index in charger_job.items():
+        truth[row_index]["charge_end_voltage_v"] = written[job_index]
+    pot_truths = {exp: written[k] for exp, k in pot_job.items()}
+    damaged = {str(jobs[k].path.resolve()): len(written[k].damaged_lines) for k in pot_job.values()}
     sheet_path = out / "sheet.csv"
     with sheet_path.open("w", newline="", encoding="utf-8") as fh:
         w = csv.DictWriter(fh, SHEET_COLUMNS, lineterminator="\n")
