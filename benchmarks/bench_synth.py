@@ -58,19 +58,21 @@ def _cpu_s() -> float:
 
 def demo_study(raw: Path, workers: int | None):
     """The demo's study exactly as `hopstudy demo` writes it; returns (seconds, CPU seconds, pot-log lines)."""
-    from hopstudy.demo import FULL, _demo_effects, lab_deviations
+    from hopstudy.demo import FULL, _demo_effects, _note_unplanned, lab_deviations
     from hopstudy.plan import make_plan
     from hopstudy.protocol import load_protocol
     from hopstudy.synth.study import write_study
 
     protocol = load_protocol(PROTOCOL)
-    slots = lab_deviations(make_plan(protocol, FULL.days, FULL.per_day, "auto", SEED).slots, SEED).slots
+    plan = make_plan(protocol, FULL.days, FULL.per_day, "auto", SEED)
+    deviations = lab_deviations(plan.slots, SEED)
     extra = {"workers": workers} if "workers" in inspect.signature(write_study).parameters else {}
     t0, cpu0 = time.perf_counter(), _cpu_s()
-    truth = write_study(raw, slots, protocol, SEED, _demo_effects(), pot_duration_s=FULL.pot_duration_s,
+    truth = write_study(raw, deviations.slots, protocol, SEED, _demo_effects(), pot_duration_s=FULL.pot_duration_s,
                         pot_every=FULL.pot_every, **extra)
     seconds, cpu = time.perf_counter() - t0, _cpu_s() - cpu0
-    return seconds, cpu, sum(t.n_data_lines + 8 for t in truth.pot_truths.values())
+    _note_unplanned(truth.sheet_path, deviations.unplanned)
+    return seconds, cpu, sum(t.n_data_lines + 8 for t in truth.pot_truths.values()), plan
 
 
 def read_back(raw: Path) -> tuple[float, int]:
@@ -87,15 +89,18 @@ def read_back(raw: Path) -> tuple[float, int]:
     return time.perf_counter() - t0, lines
 
 
-def ingest_stage(raw: Path, tmp: Path) -> float:
-    """The demo's `ingest` stage on the whole written study, into a new warehouse."""
+def ingest_stage(raw: Path, tmp: Path, plan) -> float:
+    """The demo's `ingest` stage on the whole written study, into a new warehouse holding its plan."""
     from hopstudy.ingest_stage import ingest_paths
     from hopstudy.pipeline import open_warehouse
+    from hopstudy.plan import store_plan
     from hopstudy.protocol import load_protocol
 
+    protocol = load_protocol(PROTOCOL)
     with open_warehouse(tmp / "bench.duckdb", create=True) as wh:
+        store_plan(wh, protocol, plan, str(PROTOCOL))
         t0 = time.perf_counter()
-        ingest_paths(wh, [raw], protocol=load_protocol(PROTOCOL))
+        ingest_paths(wh, [raw], protocol=protocol)
         return time.perf_counter() - t0
 
 
@@ -115,7 +120,7 @@ def main() -> None:
         written = {}
         for workers in counts:
             shutil.rmtree(raw, ignore_errors=True)
-            seconds, cpu, lines = demo_study(raw, workers)
+            seconds, cpu, lines, plan = demo_study(raw, workers)
             written[workers] = seconds
             label = f"{workers or 'all'} worker{'s' if workers != 1 else ''}"
             print(f"demo study write ({label:>9s})       {seconds:8.2f} s   {lines / seconds / 1e6:6.2f} M pot lines/s"
@@ -127,7 +132,7 @@ def main() -> None:
         print(f"ratio: one-log write / read, one core each        {rate_one / rate_read:5.2f}")
         print(f"ratio: whole read (one core) / whole write (best) {read_s / best_write:5.2f}")
         if args.ingest:
-            ingest_s = ingest_stage(raw, tmp)
+            ingest_s = ingest_stage(raw, tmp, plan)
             print(f"ingest stage on the whole study       {ingest_s:8.2f} s  [{_load()}]")
             print(f"ratio: ingest / whole write (best)                {ingest_s / best_write:5.2f}")
 

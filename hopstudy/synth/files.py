@@ -98,11 +98,13 @@ def write_files(jobs: list[FileJob], workers: int | None = None) -> list:
     busy = dict.fromkeys(range(len(procs)), 0)
 
     def feed(w: int) -> None:
-        for index, job in pending:
-            _send(procs[w].stdin, (index, job))
-            busy[w] += 1
+        """The next job to worker `w`; none left: its stdin closes, so it ends after what it has."""
+        task = next(pending, None)
+        if task is None:
+            procs[w].stdin.close()
             return
-        procs[w].stdin.close()
+        _send(procs[w].stdin, task)
+        busy[w] += 1
 
     try:
         with selectors.DefaultSelector() as sel:
@@ -141,8 +143,10 @@ def write_files(jobs: list[FileJob], workers: int | None = None) -> list:
 
 
 def _serve() -> None:
-    """A worker: read (index, job) pickles from stdin until it closes; answer (index, ok, result)."""
-    source, sink = sys.stdin.fileno(), sys.stdout.buffer
+    """A worker: read (index, job) pickles from stdin until it closes; answer (index, ok, result) on
+    stdout, which is the answers' alone (anything printed goes to stderr)."""
+    source, sink = sys.stdin.fileno(), os.fdopen(os.dup(sys.stdout.fileno()), "wb")
+    os.dup2(sys.stderr.fileno(), sys.stdout.fileno())
     while True:
         try:
             index, job = _receive(source)

@@ -50,8 +50,9 @@ _HUNDRED = np.uint32(100)
 
 def _ascii_table(width: int, dtype) -> np.ndarray:
     """The zero-padded ASCII digits of 0 .. 10**width - 1, one `dtype` word each (bytes in text order)."""
-    digits = [[48 + i // 10 ** (width - 1 - k) % 10 for k in range(width)] for i in range(10**width)]
-    return np.array(digits, dtype=np.uint8).view(dtype).ravel()
+    powers = 10 ** np.arange(width - 1, -1, -1)
+    digits = 48 + np.arange(10**width)[:, None] // powers % 10
+    return np.ascontiguousarray(digits, dtype=np.uint8).view(dtype).ravel()
 
 
 _ASCII4 = _ascii_table(4, np.uint32)
