@@ -1,12 +1,17 @@
-"""Jump segmentation speed (target >= 20 million samples/s), beside a plain per-sample Python scan.
+"""Jump segmentation speed (target >= 20 million samples/s), beside a plain per-sample Python scan; and
+the whole study's jumps stage (target: within 1x of DuckDB's read_csv of the same pot logs).
 
     python benchmarks/bench_jumps.py            # 4 generated 12-minute logs (2.9 M samples)
     python benchmarks/bench_jumps.py --logs 10
+    python benchmarks/bench_jumps.py --warehouse WHOLE_STUDY.duckdb   # copied, never written to
+    python benchmarks/bench_jumps.py --study    # the same on a demo study made first (minutes)
 
 Prints: `segment_jumps` on arrays (best of several runs), the whole `segment_all` stage on a
 warehouse (read samples, segment, hash windows, write detections), and a straightforward
 per-sample Python loop that only finds each stance's lowest point and the following highest point
-(the baseline, measured in the same run on one log).
+(the baseline, measured in the same run on one log). With a whole study: `segment_all` on all its
+current pot logs, alternating with DuckDB's own `read_csv` loading the same pot-log files into a
+table (the floor), each `--rounds` times, and the load average.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from whole_study import current_pot_paths, duckdb_csv_floor, load_average, whole_study_copy
 
 from hopstudy.ingest.stringpot import read_pot_log
 from hopstudy.ingest_stage import ingest_paths
@@ -49,11 +55,42 @@ def plain_loop(t: list[float], h: list[float], threshold: float) -> list[tuple[f
     return out
 
 
+def whole_study(warehouse: Path | None, rounds: int) -> None:
+    """`segment_all` on a whole study beside DuckDB's read_csv of its pot logs, alternating, same run."""
+    with tempfile.TemporaryDirectory(prefix="bench-jumps-") as tmp:
+        path = whole_study_copy(Path(tmp), warehouse)
+        pots = current_pot_paths(path)
+        stage, floor = [], []
+        for k in range(rounds):
+            floor_s, rows = duckdb_csv_floor(pots)
+            floor.append(floor_s)
+            with Warehouse.open(path) as wh:
+                t0, c0 = time.perf_counter(), time.process_time()
+                report = segment_all(wh, everything=True)
+                stage.append(time.perf_counter() - t0)
+                cpu_s = time.process_time() - c0
+            print(f"round {k + 1}: DuckDB read_csv {floor_s:.2f} s ({rows:,} rows); segment_all {stage[-1]:.2f} s"
+                  f" (CPU {cpu_s:.2f} s); {load_average()}", flush=True)
+    best, floor_best = min(stage), min(floor)
+    print(f"whole study: {report.n_logs} pot logs, {report.n_samples:,} samples, {report.n_jumps} jumps"
+          f" ({report.n_flagged} flagged)")
+    print(f"segment_all (read from the warehouse, segment, hash, write): best {best:.2f} s"
+          f" -> {report.n_samples / best / 1e6:.1f} M samples/s end to end")
+    print(f"DuckDB read_csv of the same {len(pots)} pot logs into a table (floor): best {floor_best:.2f} s")
+    print(f"segment_all / floor = {best / floor_best:.2f}x (target <= 1x: {'met' if best <= floor_best else 'NOT met'})")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--logs", type=int, default=4)
     ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--warehouse", type=Path, default=None, help="a whole study's warehouse (copied)")
+    ap.add_argument("--study", action="store_true", help="make a demo study and measure on it")
+    ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args()
+    if args.warehouse is not None or args.study:
+        whole_study(args.warehouse, args.rounds)
+        return
     with tempfile.TemporaryDirectory() as tmp:
         paths = []
         for k in range(args.logs):

@@ -2,12 +2,16 @@
 
     python benchmarks/bench_review.py                  # 300 experiments x 25 jumps
     python benchmarks/bench_review.py --experiments 600
+    python benchmarks/bench_review.py --warehouse WHOLE_STUDY.duckdb   # also the demo's review on it (copied)
 
 Builds a warehouse holding only detections (300 experiments of 25 jumps, through the store's
 `replace_detections`), then times: accepting every experiment by id in one call (`decide_many`,
 one transaction: reading the ids, resolving names, one INSERT ... SELECT), the bulk insert alone,
 resetting them all, the `jumps` view read back, and the same accept through the real CLI
-(`hopstudy review --accept D01-E01 --accept ...`, a subprocess, start-up included).
+(`hopstudy review --accept D01-E01 --accept ...`, a subprocess, start-up included). With a whole
+study's warehouse (copied, its decisions cleared): the demo's automatic review stage on its jumps
+(accept the unflagged, reject the flagged with their flags as the reason) and `hopstudy review
+--accept-unflagged` through the CLI. Target for each: under 1 s.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from whole_study import load_average, whole_study_copy
 
 from hopstudy.review.decisions import decide_many
 from hopstudy.store import jumps_sql
@@ -48,7 +53,7 @@ def build(path: Path, experiments: int, jumps: int) -> list[str]:
     ids = [f"D{k // 12 + 1:02d}-E{k % 12 + 1:02d}" for k in range(experiments)]
     with Warehouse.open(path) as wh:
         for k, e in enumerate(ids):
-            jumps_sql.replace_detections(wh, f"{k:064x}", _detections(e, jumps, k))
+            jumps_sql.replace_detections(wh, [f"{k:064x}"], _detections(e, jumps, k))
     return ids
 
 
@@ -61,10 +66,46 @@ def best(fn, repeat: int = 3) -> float:
     return min(times)
 
 
+def _undecided_copy(tmp: Path, warehouse: Path, name: str) -> Path:
+    path = whole_study_copy(tmp, warehouse).rename(tmp / name)
+    with Warehouse.open(path) as wh:
+        wh.con.execute("DELETE FROM review_decisions")
+        wh.con.execute("CHECKPOINT")
+    return path
+
+
+def whole_study(warehouse: Path) -> int:
+    """The demo's automatic review and `--accept-unflagged` on a whole study's jumps, decisions cleared first."""
+    from hopstudy.demo import _review
+
+    with tempfile.TemporaryDirectory(prefix="bench-review-") as tmp:
+        demo_path = _undecided_copy(Path(tmp), warehouse, "demo-review.duckdb")
+        with Warehouse.open(demo_path) as wh:
+            t0 = time.perf_counter()
+            accepted, rejected = _review(wh)
+            demo_s = time.perf_counter() - t0
+        cli_path = _undecided_copy(Path(tmp), warehouse, "cli-review.duckdb")
+        cmd = [sys.executable, "-m", "hopstudy", "review", "--warehouse", str(cli_path), "--by", "bench",
+               "--accept-unflagged"]
+        t0 = time.perf_counter()
+        done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        cli_s = time.perf_counter() - t0
+        if done.returncode != 0:
+            print(done.stderr, file=sys.stderr)
+            return 1
+    print(f"whole study: {accepted + rejected} jumps; {load_average()}")
+    print(f"the demo's automatic review ({accepted} accepted, {rejected} rejected): {demo_s * 1000:.0f} ms"
+          f" (target < 1 s: {'met' if demo_s < 1 else 'NOT met'})")
+    print(f"the real CLI, --accept-unflagged (process start included):  {cli_s * 1000:.0f} ms"
+          f" ({done.stdout.strip()})")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--experiments", type=int, default=300)
     ap.add_argument("--jumps", type=int, default=25)
+    ap.add_argument("--warehouse", type=Path, default=None, help="a whole study's warehouse (copied)")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "review.duckdb"
@@ -94,7 +135,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  and reading the ids to resolve names:                      {state_s * 1000:.0f} ms")
     print(f"the real CLI, --reject x {len(ids)} (process start included):      {cli_s * 1000:.0f} ms")
     print("jumps view:", dict(zip(view.decision, view.n)))
-    return 0
+    print(f"target: 7,500 jumps decided in under 1 s: {'met' if accept_s < 1 else 'NOT met'}; {load_average()}")
+    return whole_study(args.warehouse) if args.warehouse is not None else 0
 
 
 if __name__ == "__main__":

@@ -311,15 +311,19 @@ def _flag_reason(flags) -> str:
 
 
 def _review(wh) -> tuple[int, int]:
-    """Accept the unflagged pending jumps and reject each flagged one with its flags as the reason."""
+    """Accept the unflagged pending jumps and reject each flagged one with its flags as the reason: what
+    `hopstudy review --accept-unflagged` and one `hopstudy review --reject ID ... --reason` per set of
+    flags do, all in one transaction."""
     from hopstudy.review import decisions
     from hopstudy.store import report_sql
 
-    accepted = decisions.accept_unflagged(wh, DEMO_BY)
-    rejected = 0
-    for jump_id, flags in report_sql.pending_flagged_jumps(wh):
-        decisions.reject(wh, jump_id, DEMO_BY, f"automatic flags: {_flag_reason(flags)}", method="manual")
-        rejected += 1
+    with wh.transaction():
+        accepted = decisions.accept_unflagged(wh, DEMO_BY)
+        by_reason: dict[str, list[str]] = {}
+        for jump_id, flags in report_sql.pending_flagged_jumps(wh):
+            by_reason.setdefault(f"automatic flags: {_flag_reason(flags)}", []).append(jump_id)
+        rejected = sum(decisions.decide_many(wh, "rejected", ids, DEMO_BY, reason, method="manual").n_written
+                       for reason, ids in by_reason.items())
     return accepted.n_accepted, rejected
 
 

@@ -523,6 +523,31 @@ def _segmentation_key(expected: int | None, mark_m: float, settings: Settings) -
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+_STORED_FIELDS = tuple(f for f in Jump.__dataclass_fields__ if f not in ("flags", "first_sample", "last_sample"))
+
+
+def _add_detections(into: dict[str, list], result: Segmentation, trace: dict[str, np.ndarray], experiment_id: str,
+                    source_sha256: str, expected: int | None, key: str) -> None:
+    """Append one log's jumps to the `jump_detections` columns in `into`, with their signal hashes and
+    line numbers."""
+    t_ms, counts, line_no = trace["t_ms"], trace["counts"], trace["line_no"]
+    for j in result.jumps:
+        a, b = j.first_sample, j.last_sample
+        for name in _STORED_FIELDS:
+            into[name].append(getattr(j, name))
+        into["auto_flags"].append(j.auto_flags)
+        into["signal_sha256"].append(signal_sha256(t_ms[a: b + 1], counts[a: b + 1]))
+        into["first_line_no"].append(int(line_no[a]))
+        into["last_line_no"].append(int(line_no[b]))
+        into["n_window_samples"].append(b - a + 1)
+        into["experiment_id"].append(experiment_id)
+        into["source_sha256"].append(source_sha256)
+        into["jump_id"].append(f"{experiment_id}/{j.jump_index}")
+        into["expected_jumps"].append(expected)
+        into["segmentation_key"].append(key)
+        into["note"].append(_note(j.flags, j.apex_m))
+
+
 def segment_all(wh, protocol=None, settings: Settings = Settings(), everything: bool = False) -> JumpsReport:
     """Segment the current pot logs in the warehouse and store their jumps (`jump_detections`, seen
     through the `jumps` view); detections of superseded pot logs are marked stale. A log already
@@ -548,50 +573,43 @@ def segment_all(wh, protocol=None, settings: Settings = Settings(), everything: 
     decided_before = jumps_sql.decided_jump_ids(wh)
     n_stale = jumps_sql.mark_stale_detections(wh, list(logs.source_sha256))
     done = {} if everything else jumps_sql.segmentation_keys(wh)
+    kept_counts = jumps_sql.detection_counts(wh)
     per_experiment, n_samples, n_jumps, n_flagged, seg_seconds = [], 0, 0, 0, 0.0
     n_kept = 0
+    todo = {}
     for row in logs.itertuples(index=False):
         expected, mark_m = expected_for(row.experiment_id, row.source_sha256)
         key = _segmentation_key(expected, mark_m, settings)
         if done.get(row.source_sha256) == key:
-            kept = jumps_sql.detection_counts(wh, row.source_sha256)
+            kept = kept_counts.get(row.source_sha256, (0, 0))
             per_experiment.append((row.experiment_id, row.path, kept[0], kept[1], expected))
             n_jumps += kept[0]
             n_flagged += kept[1]
             n_kept += 1
             continue
-        trace = jumps_sql.pot_trace(wh, row.source_sha256)
-        gaps = jumps_sql.pot_gaps(wh, row.source_sha256)
-        t_s, com = trace["t_s"], trace["com_m"]
-        com_offset = jumps_sql.com_offset_m(wh, row.source_sha256)
+        todo[row.source_sha256] = (row, expected, mark_m, key, len(per_experiment))
+        per_experiment.append(None)
+    gaps_by_log = jumps_sql.pot_gaps(wh, list(todo))
+    columns: dict[str, list] = {name: [] for name in (*_STORED_FIELDS, "auto_flags", "signal_sha256", "first_line_no",
+                                                      "last_line_no", "n_window_samples", "experiment_id",
+                                                      "source_sha256", "jump_id", "expected_jumps",
+                                                      "segmentation_key", "note")}
+    for sha, trace, com_offset in jumps_sql.pot_traces(wh, list(todo)):
+        row, expected, mark_m, key, slot = todo[sha]
+        gaps = gaps_by_log[sha]
         t0 = time.perf_counter()
         result = segment_jumps(
-            t_s, com, release_mark_m=mark_m + com_offset, segment=trace["segment"],
+            trace["t_s"], trace["com_m"], release_mark_m=mark_m + com_offset, segment=trace["segment"],
             gap_t_before_s=gaps["t_before_s"], gap_t_after_s=gaps["t_after_s"],
             gap_damaged_lines=gaps["damaged_lines"], expected_jumps=expected, settings=settings,
         )
         seg_seconds += time.perf_counter() - t0
-        frame = result.to_frame()
-        if len(frame):
-            first, last = frame.first_sample.to_numpy(), frame.last_sample.to_numpy()
-            frame["signal_sha256"] = [signal_sha256(trace["t_ms"][a: b + 1], trace["counts"][a: b + 1])
-                                      for a, b in zip(first, last)]
-            frame["first_line_no"] = trace["line_no"][first]
-            frame["last_line_no"] = trace["line_no"][last]
-            frame["n_window_samples"] = last - first + 1
-        else:
-            frame = frame.assign(signal_sha256=[], first_line_no=[], last_line_no=[], n_window_samples=[])
-        frame["experiment_id"] = row.experiment_id
-        frame["source_sha256"] = row.source_sha256
-        frame["jump_id"] = [f"{row.experiment_id}/{i}" for i in frame.jump_index]
-        frame["expected_jumps"] = expected
-        frame["segmentation_key"] = key
-        frame["note"] = [_note(tuple(f.split(",")) if f else (), a) for f, a in zip(frame.auto_flags, frame.apex_m)]
-        jumps_sql.replace_detections(wh, row.source_sha256, frame)
-        per_experiment.append((row.experiment_id, row.path, result.n_jumps, result.n_flagged, expected))
-        n_samples += int(t_s.size)
+        _add_detections(columns, result, trace, row.experiment_id, sha, expected, key)
+        per_experiment[slot] = (row.experiment_id, row.path, result.n_jumps, result.n_flagged, expected)
+        n_samples += int(trace["t_s"].size)
         n_jumps += result.n_jumps
         n_flagged += result.n_flagged
+    jumps_sql.replace_detections(wh, list(todo), pd.DataFrame(columns))
     seconds = time.perf_counter() - started
     back = tuple(sorted(decided_before - jumps_sql.decided_jump_ids(wh), key=_jump_order))
     return JumpsReport(

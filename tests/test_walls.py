@@ -153,14 +153,14 @@ def test_the_demo_runs_the_commands_stage_functions_in_the_commands_order():
     called = [name.rsplit(".", 1)[-1] for _, _, name in _calls(functions["run_demo"])]
     called = [("accept_unflagged" if c == "_review" else c) for c in called]
     review = [name.rsplit(".", 1)[-1] for _, _, name in _calls(functions["_review"])]
-    assert {"accept_unflagged", "reject"} <= set(review)
+    assert {"accept_unflagged", "decide_many"} <= set(review)
     order = [c for c in called if c in stage_calls.values()]
     assert order == list(stage_calls.values())
     assert "sweep_file" in called and "open_warehouse" in called
     cli_uses = {node.attr if isinstance(node, ast.Attribute) else node.id
                 for rel, tree in _python_files() if rel.startswith("cli/")
                 for node in ast.walk(tree) if isinstance(node, (ast.Attribute, ast.Name))}
-    for name in [*stage_calls.values(), "reject", "sweep_file"]:
+    for name in [*stage_calls.values(), "decide_many", "sweep_file"]:
         assert name in cli_uses, f"the demo calls {name}, which no command calls"
 
 

@@ -95,12 +95,8 @@ def accept_unflagged(wh: Warehouse, by: str) -> UnflaggedAccepted:
     """Accept every pending jump without an automatic flag, recorded as one `accept_unflagged` act."""
     who = _who(by)
     at = _now()
-    todo = jumps_sql.pending_unflagged(wh)
-    rows = [{"jump_id": j, "signal_sha256": s, "decision": "accepted",
-             "reason": "no automatic flag (accept-unflagged)", "decided_by": who, "method": "accept_unflagged"}
-            for j, s in zip(todo.jump_id, todo.signal_sha256)]
-    jumps_sql.insert_decisions(wh, rows, at)
-    return UnflaggedAccepted(len(rows), tuple(todo.jump_id), who, at)
+    ids = jumps_sql.accept_pending_unflagged(wh, "no automatic flag (accept-unflagged)", who, "accept_unflagged", at)
+    return UnflaggedAccepted(len(ids), tuple(ids), who, at)
 
 
 @dataclass(frozen=True)

@@ -152,6 +152,11 @@ class Warehouse:
         except duckdb.Error as exc:  # disk full, file too large, I/O error: nothing was committed
             raise WarehouseWriteError(f"{self.path}: nothing written: {first_line(exc)}") from exc
 
+    @property
+    def in_transaction(self) -> bool:
+        """Whether a `transaction()` block is open (another connection would not see its writes)."""
+        return self._depth > 0
+
     def has_relation(self, name: str) -> bool:
         """Whether a table or view of this name exists (an older warehouse opened read-only may lack one)."""
         return bool(self.con.execute(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from datetime import datetime
 
 import numpy as np
@@ -38,37 +39,114 @@ def pot_trace(wh: Warehouse, source_sha256: str, t_from_s: float | None = None,
               t_to_s: float | None = None) -> dict[str, np.ndarray]:
     """Samples of one pot log in time order (optionally a time range) as numpy arrays:
     t_s, com_m, segment, t_ms, counts, line_no."""
-    where, params = "source_sha256 = ?", [source_sha256]
+    calibration = pot_calibrations(wh, source_sha256).get(source_sha256)
+    trace, _ = _read_trace(wh.con, source_sha256, calibration, segment_offsets(wh, source_sha256).get(source_sha256))
     if t_from_s is not None:
-        where += " AND t_s >= ? AND t_s <= ?"
-        params += [t_from_s, t_to_s]
-    out = wh.con.execute(
-        f"SELECT t_s, com_m, segment, t_ms, counts, line_no FROM pot_samples WHERE {where}", params
-    ).fetchnumpy()
-    out = {k: np.asarray(v) for k, v in out.items()}
-    seg, t = out["segment"], out["t_s"]
+        keep = (trace["t_s"] >= t_from_s) & (trace["t_s"] <= t_to_s)
+        trace = {k: v[keep] for k, v in trace.items()}
+    return trace
+
+
+def pot_traces(wh: Warehouse, source_sha256s: list[str]) -> Iterator[tuple[str, dict[str, np.ndarray], float]]:
+    """Per pot log in turn: its SHA-256, its samples as `pot_trace` gives them, and the centre-of-mass
+    offset the samples carry (com_m - height_m of the log's first stored sample). Read from the stored
+    rows with one prepared query per log, `t_s` and `com_m` worked out here from the log's header and
+    segment offsets exactly as the `pot_samples` view does, without its joins. Outside a transaction
+    the next log is read on a second connection while the caller works on the current one."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    calibrations = pot_calibrations(wh)
+    offsets = segment_offsets(wh)
+    if wh.in_transaction or len(source_sha256s) < 2:
+        for sha in source_sha256s:
+            yield sha, *_read_trace(wh.con, sha, calibrations.get(sha), offsets.get(sha))
+        return
+    reader = wh.con.cursor()
+    try:
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            def read(sha: str):
+                return _read_trace(reader, sha, calibrations.get(sha), offsets.get(sha))
+
+            ahead = pool.submit(read, source_sha256s[0])
+            for k, sha in enumerate(source_sha256s):
+                trace, com_offset_m = ahead.result()
+                if k + 1 < len(source_sha256s):
+                    ahead = pool.submit(read, source_sha256s[k + 1])
+                yield sha, trace, com_offset_m
+    finally:
+        reader.close()
+
+
+def pot_calibrations(wh: Warehouse, source_sha256: str | None = None) -> dict[str, tuple[float, float, float]]:
+    """source_sha256 -> (zero_counts, counts_per_m, com_offset_m) from the pot-log headers (one log or all)."""
+    where, params = ("WHERE source_sha256 = ?", [source_sha256]) if source_sha256 is not None else ("", [])
+    rows = wh.con.execute(
+        "SELECT DISTINCT ON (source_sha256) source_sha256, zero_counts, counts_per_m, com_offset_m"
+        f" FROM pot_logs {where}", params).fetchall()
+    return {r[0]: (float(r[1]), float(r[2]), float(r[3])) for r in rows}
+
+
+def segment_offsets(wh: Warehouse, source_sha256: str | None = None) -> dict[str, dict[int, float]]:
+    """source_sha256 -> {segment: offset_s} (t_s = t_ms / 1000 + offset_s), one log or all."""
+    where, params = ("WHERE source_sha256 = ?", [source_sha256]) if source_sha256 is not None else ("", [])
+    out: dict[str, dict[int, float]] = {}
+    for sha, segment, offset in wh.con.execute(
+            f"SELECT source_sha256, segment, offset_s FROM pot_segments {where}", params).fetchall():
+        out.setdefault(sha, {})[int(segment)] = float(offset)
+    return out
+
+
+def _read_trace(con, source_sha256: str, calibration: tuple[float, float, float] | None,
+                offsets: dict[int, float] | None) -> tuple[dict[str, np.ndarray], float]:
+    """One log's stored rows with `t_s` and `com_m` added, in time order, and the centre-of-mass offset
+    its first stored sample carries (0 for a log without samples)."""
+    table = con.sql("SELECT segment, t_ms, counts, line_no FROM pot_sample_rows WHERE source_sha256 = ?",
+                    params=[source_sha256]).to_arrow_table()
+    raw = {name: table.column(name).to_numpy() for name in ("segment", "t_ms", "counts", "line_no")}
+    if calibration is None or not offsets:
+        raw = {k: v[:0] for k, v in raw.items()}
+        zero, per_m, com_offset = 0.0, 1.0, 0.0
+    else:
+        zero, per_m, com_offset = calibration
+    seg = raw["segment"]
+    known = np.array(sorted(offsets or {}), dtype=np.int64)
+    slot = np.searchsorted(known, seg)
+    found = slot < known.size
+    found[found] = known[slot[found]] == seg[found]
+    if not found.all():
+        raw = {k: v[found] for k, v in raw.items()}
+        seg, slot = raw["segment"], slot[found]
+    offset_s = np.array([offsets[int(k)] for k in known], dtype=np.float64) if known.size else np.zeros(0)
+    t = raw["t_ms"].astype(np.float64) / 1000.0 + offset_s[slot]
+    height = (raw["counts"].astype(np.float64) - zero) / per_m
+    com = height + com_offset
+    out = {"t_s": t, "com_m": com, "segment": seg, "t_ms": raw["t_ms"], "counts": raw["counts"],
+           "line_no": raw["line_no"]}
     in_order = bool(np.all(np.diff(seg) >= 0) and np.all((np.diff(t) > 0) | (np.diff(seg) > 0)))
     if not in_order:
         order = np.lexsort((t, seg))
         out = {k: v[order] for k, v in out.items()}
-    return out
+    return out, float(com[0] - height[0]) if com.size else 0.0
 
 
-def com_offset_m(wh: Warehouse, source_sha256: str) -> float:
-    """The header's centre-of-mass offset, as the ingested samples carry it (com_m - height_m)."""
-    row = wh.con.execute(
-        "SELECT com_m - height_m FROM pot_samples WHERE source_sha256 = ? LIMIT 1", [source_sha256]
-    ).fetchall()
-    return float(row[0][0]) if row else 0.0
-
-
-def pot_gaps(wh: Warehouse, source_sha256: str) -> dict[str, np.ndarray]:
-    """Dropped-packet gaps of one pot log; `damaged_lines` is 0 where the ingest does not say."""
+def pot_gaps(wh: Warehouse, source_sha256s: list[str]) -> dict[str, dict[str, np.ndarray]]:
+    """Dropped-packet gaps of each pot log named, in time order (empty arrays for a log without gaps);
+    `damaged_lines` is 0 where the ingest does not say. One query for all."""
     damaged = "damaged_lines" if "damaged_lines" in wh.columns("pot_gaps") else "0"
-    return wh.con.execute(
-        f"SELECT t_before_s, t_after_s, {damaged} AS damaged_lines FROM pot_gaps"
-        " WHERE source_sha256 = ? ORDER BY t_before_s", [source_sha256]
-    ).fetchnumpy()
+    found = wh.con.execute(
+        f"SELECT source_sha256, t_before_s, t_after_s, {damaged} AS damaged_lines FROM pot_gaps"
+        " ORDER BY source_sha256, t_before_s").fetchnumpy()
+    shas = np.asarray(found["source_sha256"], dtype=object)
+    columns = {k: np.asarray(found[k]) for k in ("t_before_s", "t_after_s", "damaged_lines")}
+    cuts = np.flatnonzero(shas[1:] != shas[:-1]) + 1 if shas.size else np.zeros(0, dtype=np.int64)
+    starts = np.concatenate(([0], cuts)).astype(np.int64) if shas.size else np.zeros(0, dtype=np.int64)
+    ends = np.concatenate((cuts, [shas.size])).astype(np.int64) if shas.size else np.zeros(0, dtype=np.int64)
+    spans = {shas[a]: (a, b) for a, b in zip(starts.tolist(), ends.tolist())}
+    out = {}
+    for sha in source_sha256s:
+        a, b = spans.get(sha, (0, 0))
+        out[sha] = {k: v[a:b] for k, v in columns.items()}
+    return out
 
 
 def experiment_protocol_ids(wh: Warehouse) -> dict[str, str]:
@@ -92,12 +170,11 @@ def segmentation_keys(wh: Warehouse) -> dict[str, str]:
     ).fetchall()}
 
 
-def detection_counts(wh: Warehouse, source_sha256: str) -> tuple[int, int]:
-    """(jumps, flagged) among the current detections of one pot log."""
-    n, flagged = wh.con.execute(
-        "SELECT count(*), count(*) FILTER (WHERE auto_flags <> '') FROM jump_detections"
-        " WHERE source_sha256 = ? AND NOT stale", [source_sha256]).fetchone()
-    return int(n), int(flagged)
+def detection_counts(wh: Warehouse) -> dict[str, tuple[int, int]]:
+    """source_sha256 -> (jumps, flagged) among the current detections of every pot log that has some."""
+    return {sha: (int(n), int(flagged)) for sha, n, flagged in wh.con.execute(
+        "SELECT source_sha256, count(*), count(*) FILTER (WHERE auto_flags <> '') FROM jump_detections"
+        " WHERE NOT stale GROUP BY source_sha256").fetchall()}
 
 
 def decided_jump_ids(wh: Warehouse) -> set[str]:
@@ -121,14 +198,21 @@ def mark_stale_detections(wh: Warehouse, current_sha256: list[str]) -> int:
     return int(n)
 
 
-def replace_detections(wh: Warehouse, source_sha256: str, detections: pd.DataFrame) -> None:
-    """Store the detections of one pot-log version, replacing any earlier run on the same bytes."""
-    frame = detections.loc[:, list(_DETECTION_COLUMNS)].astype(object)
-    frame = frame.where(pd.notna(frame), None)
-    with wh.transaction() as con:
-        con.execute("DELETE FROM jump_detections WHERE source_sha256 = ?", [source_sha256]).fetchall()
-        if len(frame):
-            with wh.registered("new_detections", frame):
+def replace_detections(wh: Warehouse, source_sha256s: list[str], detections: pd.DataFrame) -> None:
+    """Store the detections of these pot-log versions (`detections` holds them all), replacing any earlier
+    run on the same bytes (a log without jumps keeps none): one transaction, one DELETE and one INSERT;
+    NaN is stored as NULL."""
+    import pyarrow as pa
+
+    if not source_sha256s:
+        return
+    rows = pa.Table.from_pandas(detections.loc[:, list(_DETECTION_COLUMNS)], preserve_index=False)
+    logs = pa.table({"source_sha256": pa.array(list(source_sha256s), pa.string())})
+    with wh.transaction() as con, wh.registered("replaced_logs", logs):
+        con.execute("DELETE FROM jump_detections WHERE source_sha256 IN (SELECT source_sha256 FROM replaced_logs)"
+                    ).fetchall()
+        if rows.num_rows:
+            with wh.registered("new_detections", rows):
                 con.execute(
                     f"INSERT INTO jump_detections ({', '.join(_DETECTION_COLUMNS)})"
                     f" SELECT {', '.join(_DETECTION_COLUMNS)} FROM new_detections"
@@ -240,12 +324,21 @@ def sheet_jump_counts(wh: Warehouse) -> tuple[dict[str, int], dict[str, int]]:
     return by_pot, by_experiment
 
 
-def pending_unflagged(wh: Warehouse) -> pd.DataFrame:
-    """Pending jumps with no automatic flag: jump_id, signal_sha256."""
-    return wh.query_df(
-        "SELECT jump_id, signal_sha256 FROM jumps WHERE decision = 'pending' AND auto_flags = ''"
-        " ORDER BY experiment_id, jump_index"
-    )
+def accept_pending_unflagged(wh: Warehouse, reason: str, decided_by: str, method: str,
+                             decided_at: datetime) -> list[str]:
+    """Append an acceptance for every pending jump without an automatic flag, on the signal it has now,
+    in one INSERT ... SELECT; returns their ids in experiment/jump order."""
+    with wh.transaction() as con:
+        con.execute("CREATE OR REPLACE TEMP TABLE unflagged_targets AS SELECT jump_id, signal_sha256, experiment_id,"
+                    " jump_index FROM jumps WHERE decision = 'pending' AND auto_flags = ''")
+        con.execute(
+            "INSERT INTO review_decisions (jump_id, signal_sha256, decision, reason, decided_by, decided_at, method)"
+            " SELECT jump_id, signal_sha256, 'accepted', ?, ?, ?::TIMESTAMPTZ, ? FROM unflagged_targets ORDER BY jump_id",
+            [reason, decided_by, decided_at, method]).fetchall()
+        ids = [r[0] for r in con.execute(
+            "SELECT jump_id FROM unflagged_targets ORDER BY experiment_id, jump_index").fetchall()]
+        con.execute("DROP TABLE unflagged_targets")
+    return ids
 
 
 def decision_history(wh: Warehouse, jump_id: str) -> pd.DataFrame:
