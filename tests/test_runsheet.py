@@ -141,7 +141,7 @@ def test_sheet_csv_and_html_carry_the_plan_dates(tmp_path, protocol):
     assert [d.isoformat() for d in lab_dates(friday, 3, weekends=True)] == ["2025-06-06", "2025-06-07", "2025-06-08"]
     undated = make_plan(protocol, 25, 12, "auto", 1)
     dated = make_plan(protocol, 25, 12, "auto", 1, start=friday)
-    assert undated.plan_id == "P23c5cfff0e" != dated.plan_id  # an undated plan keeps the id it always had
+    assert undated.plan_id == "P07758f97fd" != dated.plan_id  # an undated plan keeps its id (for this protocol version)
     assert undated.slots.drop(columns="plan_id").equals(dated.slots.drop(columns="plan_id")) and undated.dates == {}
     assert dated.dates[1] == "2025-06-06" and dated.dates[2] == "2025-06-09" and dated.dates[25] == "2025-07-10"
     rows = [line.split(",") for line in run_sheet_csv(dated).splitlines()[1:]]
@@ -211,16 +211,19 @@ def test_extra_ce_controls_are_spread_through_each_pilot_day(tmp_path, min_per, 
 
 def test_extra_controls_are_shared_over_the_days_and_plans_without_them_are_unchanged(protocol):
     """The paper's protocol: seed 2025 at 25 x 12 has 60 extra CE controls; before, they filled whole days
-    (D06, D13, D19 and D25 were all CE). Plans with no extra controls are byte for byte as before."""
+    (D06, D13, D19 and D25 were all CE). Plans with no extra controls are byte for byte as before. The pins
+    name the protocol's version (its hash is in every plan and condition id): with the apex-height margin
+    added to the protocol they were re-taken, after checking every schedule slot for slot against the
+    previous version's."""
     plan = make_plan(protocol, 25, 12, "auto", 2025)
-    assert plan.plan_id == "P5f7520ebda"
+    assert plan.plan_id == "P1e03b369b8"  # the id under the current protocol version (it names the protocol)
     per_day = plan.slots.groupby("day")["controller"].apply(lambda c: int((c == "CE").sum()))
     assert per_day.min() >= 3 and per_day.max() <= 5 and per_day.sum() == 100
     for _, g in plan.slots.groupby("day"):
         assert "CC" not in _ce_pattern(g)
     assert make_plan(protocol, 20, 12, "block", 3).plan_sha256 == (
-        "45a0d9a56683bcbe6158314a1f1cd650f4f7b81cb9d51c8ff1f731296e8dba24")
+        "63c5892e46060c5ea113634c784fa08c546fadb1088a175511a8d7b862658cf2")
     assert make_plan(protocol, 40, 6, "random", 2).plan_sha256 == (
-        "0bf1726a03f626c3bfdd4fd049b0391b3d016656a85c197202014446223bd2c4")
+        "212eda825bace9001b2ee2bb9071bb911f08a36570f0fd837f697ca753f7fc52")
     assert make_plan(protocol, 20, 12, "auto", 2025).plan_sha256 == (
-        "27e8ab850de1b9af76cb179b969fd90f747024413d06b2833e453dc372cbc175")
+        "7e4b9c04592f7c33b4bb1ecc7423ae4b4085942ab472e39d42f5e52dd6eae6ba")
