@@ -738,11 +738,7 @@ def _raw_root(raw_root: str | Path | None) -> Path | None:
 def _store(ctx: _Context, raw: _Raw, kind: str, parsed=None) -> FileResult:
     """Run the kind's handler; a warehouse or OS failure (disk full, ...) becomes one line naming the file."""
     try:
-        if kind == "pot":
-            return _pot(ctx, raw, parsed=parsed)
-        if kind == "charger":
-            return _charger(ctx, raw, parsed)
-        return _HANDLERS[kind](ctx, raw)
+        return _HANDLERS[kind](ctx, raw) if parsed is None else _HANDLERS[kind](ctx, raw, parsed=parsed)
     except WarehouseWriteError as exc:
         raise HopstudyError(f"{raw.path}: not stored: {exc}") from exc
     except DatabaseError as exc:
@@ -803,15 +799,10 @@ def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: s
             jobs.append((_ORDER[found], str(p), p, found))
     jobs.sort()
     before = ingest_sql.experiments_snapshot(wh)
-    ahead_jobs = [(p, k) for _, _, p, k in jobs if k in ("pot", "charger")]
-    ahead = _ReadAhead(ahead_jobs, experiment_id, ingest_sql.current_shas(wh))
+    ahead = _ReadAhead([(p, k) for _, _, p, k in jobs], experiment_id, ingest_sql.current_shas(wh))
     try:
-        n = 0
         for _, _, p, k in jobs:
-            index = None
-            if k in ("pot", "charger"):
-                index, n = n, n + 1
-            attempt(p, lambda p=p, k=k, index=index: _ingest_one(ctx, p, k, ahead.take(index)))
+            attempt(p, lambda p=p, k=k: _ingest_one(ctx, p, k, ahead.take(k)))
     finally:
         ahead.close()
     if any(f.kind == "charger" and f.outcome == "new_version" for f in ctx.done.values()):
@@ -866,34 +857,38 @@ def _read_and_parse(p: Path, kind: str, experiment_id: str | None, stored: dict[
 class _ReadAhead:
     """Pot and charger logs read and parsed in a second thread a few files ahead of the one being stored:
     the readers (numpy, Arrow) and DuckDB's inserts release the GIL, so the two cores work at once while
-    only the main thread writes. At most AHEAD files wait in memory."""
+    only the main thread writes. At most AHEAD files wait in memory. `take` is called once per job, in
+    the jobs' order."""
 
     AHEAD = 2
+    KINDS = ("pot", "charger")
 
     def __init__(self, jobs: list[tuple[Path, str]], experiment_id: str | None, stored: dict[str, str]):
-        self.queue = jobs
+        self.queue = [(p, k) for p, k in jobs if k in self.KINDS]
         self.experiment_id = experiment_id
         self.stored = stored
-        self.futures: dict[int, Future] = {}
-        self.next = 0
-        self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="hopstudy-read") if jobs else None
+        self.futures: list[Future] = []
+        self.submitted = 0
+        self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="hopstudy-read") if self.queue else None
         self._fill()
 
     def _fill(self) -> None:
-        while self.pool is not None and self.next < len(self.queue) and len(self.futures) < self.AHEAD:
-            p, kind = self.queue[self.next]
-            self.futures[self.next] = self.pool.submit(_read_and_parse, p, kind, self.experiment_id, self.stored)
-            self.next += 1
+        while self.pool is not None and self.submitted < len(self.queue) and len(self.futures) < self.AHEAD:
+            p, kind = self.queue[self.submitted]
+            self.futures.append(self.pool.submit(_read_and_parse, p, kind, self.experiment_id, self.stored))
+            self.submitted += 1
 
-    def take(self, index: int | None) -> Future | None:
-        """The read-ahead of the queue's `index`-th file (None for a file not read ahead)."""
-        ahead = self.futures.pop(index, None) if index is not None else None
+    def take(self, kind: str) -> Future | None:
+        """The read-ahead of the next job of this kind (None for a kind not read ahead)."""
+        if kind not in self.KINDS:
+            return None
+        ahead = self.futures.pop(0)
         self._fill()
         return ahead
 
     def close(self) -> None:
         if self.pool is not None:
-            for f in self.futures.values():
+            for f in self.futures:
                 f.cancel()
             self.pool.shutdown(wait=True)
 

@@ -87,20 +87,14 @@ def _column(run: np.ndarray, line: int, pos: int, dtype) -> np.ndarray:
 def _put_digits(run: np.ndarray, line: int, end: int, v: np.ndarray, width: int) -> None:
     """The `width` digits of each of `v` (all exactly that wide) into bytes end - width .. end - 1 of
     every line: four at a time from a table, then two, then one."""
-    while width >= 4:
-        q = v // _TEN_THOUSAND if width > 4 else None
-        low = v if q is None else v - q * _TEN_THOUSAND
-        _column(run, line, end - 4, np.uint32)[:] = _ASCII4.take(low.astype(np.intp))
-        v = q
-        end -= 4
-        width -= 4
-    if width >= 2:
-        q = v // _HUNDRED if width > 2 else None
-        low = v if q is None else v - q * _HUNDRED
-        _column(run, line, end - 2, np.uint16)[:] = _ASCII2.take(low.astype(np.intp))
-        v = q
-        end -= 2
-        width -= 2
+    for size, base, table, dtype in ((4, _TEN_THOUSAND, _ASCII4, np.uint32), (2, _HUNDRED, _ASCII2, np.uint16)):
+        while width >= size:
+            q = v // base if width > size else None
+            low = v if q is None else v - q * base
+            _column(run, line, end - size, dtype)[:] = table.take(low.astype(np.intp))
+            v = q
+            end -= size
+            width -= size
     if width:
         _column(run, line, end - 1, np.uint8)[:] = v.astype(np.uint8) + np.uint8(48)
 
