@@ -70,6 +70,8 @@ N_OUT = len(OUT_FIELDS)
 REC_FIELDS = ("t_s", "flight", "x_b_m", "x_f_m", "v_b_m_per_s", "v_f_m_per_s", "leg_force_n",
               "ground_force_n", "ground_power_w", "extension", "k_n_per_m", "d_kg_per_s")
 N_REC = len(REC_FIELDS)
+# Samples whose motor energy is summed in one vector pass.
+ENERGY_BLOCK = 1024
 
 
 @njit(cache=True)
@@ -175,7 +177,7 @@ def _ground_step(z, radius_m, gc):
     return terms[3], terms[4], terms[6]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _motor_energy(f, r, leg_rate, dt):
     """motor_powers(f, r, leg_rate) times dt (heat J, mechanical J), in closed form: no square root
     and one division (where r is regular).
@@ -191,7 +193,42 @@ def _motor_energy(f, r, leg_rate, dt):
     return HEAT_PER_FORCE2 * q * q * p * dt, f * leg_rate * dt
 
 
-@njit(inline="always")
+@njit(cache=True, error_model="numpy")
+def _energy_flush(buf, n_kept, n_held, dt, heat, mech):
+    """Add the motor energy (_motor_energy) of the first `n_kept` samples held in `buf` (rows: force,
+    leg length, leg rate) to heat and mech in sample order and move the other `n_held - n_kept` to
+    the front; returns (heat, mech, samples still held). The per-sample closed form runs as one
+    loop over arrays (vectorised), apart from the step loop and its dependency chain."""
+    f, r, rate, h, w = buf[0], buf[1], buf[2], buf[3], buf[4]
+    for i in range(n_kept):
+        h[i], w[i] = _motor_energy(f[i], r[i], rate[i], dt)
+    # Four partial sums in turn: four addition chains in flight instead of one.
+    heat_part = np.zeros(4)
+    mech_part = np.zeros(4)
+    n4 = n_kept - n_kept % 4
+    for i in range(0, n4, 4):
+        for j in range(4):
+            heat_part[j] += h[i + j]
+            mech_part[j] += w[i + j]
+    for i in range(n4, n_kept):
+        heat_part[0] += h[i]
+        mech_part[0] += w[i]
+    heat += (heat_part[0] + heat_part[1]) + (heat_part[2] + heat_part[3])
+    mech += (mech_part[0] + mech_part[1]) + (mech_part[2] + mech_part[3])
+    for i in range(n_held - n_kept):
+        f[i], r[i], rate[i] = f[n_kept + i], r[n_kept + i], rate[n_kept + i]
+    return heat, mech, n_held - n_kept
+
+
+@njit(inline="always", error_model="numpy")
+def _put(buf, i, f, r, leg_rate):
+    """Hold sample i (force, leg length, leg rate) for _energy_flush."""
+    buf[0, i] = f
+    buf[1, i] = r
+    buf[2, i] = leg_rate
+
+
+@njit(inline="always", error_model="numpy")
 def _jump(p, published, rec, stride, out):
     """The body of `jump`, inlined where `published` and `stride` are constants so that the
     compiler drops the other mode's bookkeeping. The state lives in local scalars and per-foot
@@ -233,22 +270,29 @@ def _jump(p, published, rec, stride, out):
 
     heat = 0.0
     mech = 0.0
+    # Samples whose motor energy is still to be added: n_held in ebuf, the first n_kept of them kept.
+    ebuf = np.empty((5, ENERGY_BLOCK))
+    n_held = 0
+    n_kept = 0
     g_spring = 0.0
     g_diss = 0.0
     depth = 0.0
     n_samples = 0
     singular = False
     # Published bookkeeping keeps a sample only two samples later: pending slots a (older), b.
-    a_heat = a_mech = a_gs = a_gd = a_xf = 0.0
-    b_heat = b_mech = b_gs = b_gd = b_xf = 0.0
+    a_gs = a_gd = a_xf = 0.0
+    b_gs = b_gd = b_xf = 0.0
     a_bad = b_bad = False
     a_full = b_full = False
-    # States of the last three samples (published flight restarts from sample n-2).
-    xb1, xf1, vb1, vf1 = xb, xf, vb, vf
-    xb2 = xf2 = vb2 = vf2 = 0.0
-    xb3 = xf3 = vb3 = vf3 = 0.0
+    # Sample j's state in row j % 4 (published flight restarts from sample n-2).
+    recent = np.empty((4, 4))
+    recent[0, 0], recent[0, 1], recent[0, 2], recent[0, 3] = xb, xf, vb, vf
     if published:
         b_full = True  # sample 0 carries gains 0 and adds nothing
+        ebuf[0, 0] = 0.0
+        ebuf[1, 0] = LEG_LENGTH_M
+        ebuf[2, 0] = 0.0
+        n_held = 1
 
     lifted = False
     to_tick = 0
@@ -301,9 +345,10 @@ def _jump(p, published, rec, stride, out):
             if not leg_ok(r):
                 singular = True
                 break
-            h, w = _motor_energy(-f_bf, r, vb - vf, dt)
-            heat += h
-            mech += w
+            if n_held == ENERGY_BLOCK:
+                heat, mech, n_held = _energy_flush(ebuf, n_held, n_held, dt, heat, mech)
+            _put(ebuf, n_held, -f_bf, r, vb - vf)
+            n_held += 1
             g_spring += step_gs
             g_diss += step_gd
             n_samples += 1
@@ -321,26 +366,25 @@ def _jump(p, published, rec, stride, out):
                 if a_bad:
                     singular = True
                     break
-                heat += a_heat
-                mech += a_mech
+                n_kept += 1
                 g_spring += a_gs
                 g_diss += a_gd
                 n_samples += 1
                 depth = min(depth, a_xf)
-            a_heat, a_mech, a_gs, a_gd, a_xf, a_bad, a_full = b_heat, b_mech, b_gs, b_gd, b_xf, b_bad, b_full
+            a_gs, a_gd, a_xf, a_bad, a_full = b_gs, b_gd, b_xf, b_bad, b_full
             rn = LEG_LENGTH_M + xb - xf
             b_bad = not leg_ok(rn)
-            if b_bad:
-                b_heat = b_mech = 0.0
-            else:
-                b_heat, b_mech = _motor_energy(-(k * (xb - xf) + d * (vb - vf)), rn, vb - vf, dt)
+            if n_held == ENERGY_BLOCK:
+                heat, mech, n_held = _energy_flush(ebuf, n_kept, n_held, dt, heat, mech)
+                n_kept = 0
+            _put(ebuf, n_held, -(k * (xb - xf) + d * (vb - vf)), rn, vb - vf)
+            n_held += 1
             b_gs = step_gs
             b_gd = step_gd
             b_xf = xf
             b_full = True
-            xb3, xf3, vb3, vf3 = xb2, xf2, vb2, vf2
-            xb2, xf2, vb2, vf2 = xb1, xf1, vb1, vf1
-            xb1, xf1, vb1, vf1 = xb, xf, vb, vf
+            row = (n + 1) & 3
+            recent[row, 0], recent[row, 1], recent[row, 2], recent[row, 3] = xb, xf, vb, vf
         # Ground for the next step.
         if published and n == 0:
             active = True
@@ -379,13 +423,10 @@ def _jump(p, published, rec, stride, out):
     if published:
         # Liftoff found at step n: stance keeps samples 0..n-2, flight restarts from sample n-2.
         n_lo = max(n - 2, 0)
-        if n >= 2:
-            xb, xf, vb, vf = xb3, xf3, vb3, vf3
-        elif n == 1:
-            xb, xf, vb, vf = xb2, xf2, vb2, vf2
-        else:
-            xb, xf, vb, vf = xb1, xf1, vb1, vf1
+        row = n_lo & 3
+        xb, xf, vb, vf = recent[row, 0], recent[row, 1], recent[row, 2], recent[row, 3]
         k_energy = K_COMPRESSION_N_PER_M
+        n_held = n_kept  # the two pending samples are not kept
     else:
         n_lo = n
         k_energy = k_f
@@ -399,6 +440,15 @@ def _jump(p, published, rec, stride, out):
     c_full = False
     c_xb = 0.0
     max_flight = int(t_max / dt)
+    # Flight is linear in the state: the gains and dt folded into per-mass constants keep the
+    # divisions off the step-to-step dependency chain. Each velocity still takes its step's change
+    # in one addition, as the plain loop does: over 1e5 steps that rounding is systematic, and a
+    # second rounding per step would move the apex by about 1e-12 m.
+    kb_dt = k_f * dt / M_BODY_KG
+    db_dt = d_f * dt / M_BODY_KG
+    kf_dt = k_f * dt / M_FOOT_KG
+    df_dt = d_f * dt / M_FOOT_KG
+    g_dt = G * dt
     m = 0
     landed = False
     while m < max_flight:
@@ -410,16 +460,17 @@ def _jump(p, published, rec, stride, out):
             if not leg_ok(r):
                 singular = True
                 break
-            h, w = _motor_energy(-f_leg, r, vb - vf, dt)
-            heat += h
-            mech += w
+            if n_held == ENERGY_BLOCK:
+                heat, mech, n_held = _energy_flush(ebuf, n_held, n_held, dt, heat, mech)
+            _put(ebuf, n_held, -f_leg, r, vb - vf)
+            n_held += 1
             n_samples += 1
-        a_b = -f_leg / M_BODY_KG - G
-        a_f = f_leg / M_FOOT_KG - G
+        leg = xb - xf
+        rate = vb - vf
         xb = xb + vb * dt
         xf = xf + vf * dt
-        vb = vb + a_b * dt
-        vf = vf + a_f * dt
+        vb = vb + ((-g_dt - kb_dt * leg) - db_dt * rate)
+        vf = vf + ((kf_dt * leg - g_dt) + df_dt * rate)
         m += 1
         down = xf < 0.0 and vb < 0.0 and vf < 0.0
         if published:
@@ -430,21 +481,21 @@ def _jump(p, published, rec, stride, out):
                 if a_bad:
                     singular = True
                     break
-                heat += a_heat
-                mech += a_mech
+                n_kept += 1
                 n_samples += 1
             if down:
                 landed = True
                 break
             c_xb = xb
             c_full = True
-            a_heat, a_mech, a_bad, a_full = b_heat, b_mech, b_bad, b_full
+            a_bad, a_full = b_bad, b_full
             rn = LEG_LENGTH_M + xb - xf
             b_bad = not leg_ok(rn)
-            if b_bad:
-                b_heat = b_mech = 0.0
-            else:
-                b_heat, b_mech = _motor_energy(-(k_energy * (xb - xf) + d_f * (vb - vf)), rn, vb - vf, dt)
+            if n_held == ENERGY_BLOCK:
+                heat, mech, n_held = _energy_flush(ebuf, n_kept, n_held, dt, heat, mech)
+                n_kept = 0
+            _put(ebuf, n_held, -(k_energy * (xb - xf) + d_f * (vb - vf)), rn, vb - vf)
+            n_held += 1
             b_full = True
         else:
             apex = max(apex, xb)
@@ -462,6 +513,9 @@ def _jump(p, published, rec, stride, out):
     if not landed:
         out[0] = NO_TOUCHDOWN
         return nrec
+    if not published:
+        n_kept = n_held
+    heat, mech, n_held = _energy_flush(ebuf, n_kept, n_held, dt, heat, mech)
     out[0] = OK
     out[1] = heat + mech
     out[2] = heat
@@ -472,7 +526,7 @@ def _jump(p, published, rec, stride, out):
     return nrec
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def jump(p, published, rec, stride, out):
     """Simulate one jump with inputs p (IN_FIELDS) into out (OUT_FIELDS); returns rows recorded.
 
@@ -484,7 +538,7 @@ def jump(p, published, rec, stride, out):
     return _jump(p, False, rec, stride, out)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def jump_batch_serial(params, published):
     """All rows of params (n x IN_FIELDS) on one thread, releasing the GIL (for Dask worker threads);
     returns n x OUT_FIELDS. Each mode's loop is compiled with the recording switched off."""
@@ -500,7 +554,7 @@ def jump_batch_serial(params, published):
     return out
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def jump_batch(params, published):
     """Same as jump_batch_serial over the cores."""
     n = params.shape[0]
