@@ -77,6 +77,56 @@ def test_pdf_has_the_same_sections_as_the_html():
     assert positions == sorted(positions)
 
 
+def test_pdf_provenance_is_by_day_with_digests_that_duckdb_recomputes_from_raw_files():
+    import duckdb
+    from pypdf import PdfReader
+
+    run = small_demo()
+    assert run.returncode == 0, run.stderr[-2000:]
+    con = duckdb.connect(str(run.warehouse), read_only=True)
+    try:
+        files = con.execute("SELECT path, sha256 FROM raw_files").fetchall()
+        by_day = con.execute(
+            "WITH f AS (SELECT *, regexp_extract(regexp_replace(path, '.*/', ''), '^(D[0-9]+)-', 1) AS day"
+            " FROM raw_files)"
+            " SELECT day, count(*), sha256(string_agg(sha256 || chr(10), '' ORDER BY kind, path, ingested_at)),"
+            " min(sha256) FROM f GROUP BY day ORDER BY day").fetchall()
+    finally:
+        con.close()
+    pdf = re.sub(r"\s+", " ", " ".join(page.extract_text() or "" for page in PdfReader(str(run.pdf)).pages))
+    html = run.html.read_text(encoding="utf-8")
+    dated = [row for row in by_day if row[0]]
+    assert len(dated) >= 2 and {d: n for d, n, _, _ in by_day}[""] >= 2  # sheet.csv, passive.csv
+    for day, n, digest, only in dated:
+        shown = only if n == 1 else digest
+        assert f"{day} " in pdf and shown in pdf and shown in html, day
+    for name in ("sheet.csv", "passive.csv"):
+        own = next(h for path, h in files if path.endswith("/" + name))
+        assert own in pdf, name
+    assert f"The {len(files)} raw files one by one, each with its SHA-256: warehouse table raw_files" in pdf
+    pot = [h for path, h in files if path.endswith(".pot")]
+    assert not any(h in pdf for h in pot)
+    assert all(h in html for _, h in files)
+
+
+def test_pdf_figures_are_images_and_the_pdf_fetches_nothing_but_data_uris(tmp_path: Path):
+    import subprocess
+
+    from hopstudy.errors import HopstudyError
+    from hopstudy.report import write_pdf
+
+    run = small_demo()
+    assert run.returncode == 0, run.stderr[-2000:]
+    listing = subprocess.run(["pdfimages", "-list", str(run.pdf)], capture_output=True, text=True, check=True)
+    drawn = [line.split() for line in listing.stdout.splitlines()[2:] if line.split()[2] == "image"]
+    assert len(drawn) == len(FIGURES)
+    assert all(int(w) > 600 and int(h) > 250 and int(ppi) >= 100 for _, _, _, w, h, *_, ppi, _, _, _ in drawn)
+    for url in ("http://example.org/x.png", (tmp_path / "x.png").as_uri()):
+        with pytest.raises(HopstudyError, match="refusing to fetch"):
+            write_pdf(f'<p>x</p><img src="{url}">', tmp_path / "x.pdf")
+    assert not (tmp_path / "x.pdf").exists()
+
+
 def test_report_says_plainly_what_has_not_been_computed(tmp_path: Path):
     from hopstudy.plan import make_plan, store_plan
     from hopstudy.protocol import load_protocol

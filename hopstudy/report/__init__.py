@@ -1,5 +1,8 @@
 """The report stage: one self-contained HTML file (figures as inline SVG, CSS inline) and a PDF of the
-same HTML rendered by WeasyPrint, built from whatever the warehouse holds.
+same content rendered by WeasyPrint, built from whatever the warehouse holds. The PDF is laid out from
+its own rendering of the template: figures as PNG images and the raw files by day with a digest per
+day (WeasyPrint spends seconds on inline SVG and on a 500-row table); it names where the file-by-file
+list with every SHA-256 is (the HTML report and the warehouse table raw_files).
 
 What has not been computed (no predictions, analysis stale or never run, no jumps reviewed) is said
 plainly in the report instead of failing the build.
@@ -9,6 +12,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from importlib import resources
@@ -17,7 +21,8 @@ from pathlib import Path
 import jinja2
 
 from hopstudy.errors import HopstudyError
-from hopstudy.report.content import collect
+from hopstudy.report.content import FIGURE_NAMES, collect
+from hopstudy.report.figures import png_images
 
 FORMATS = ("html", "pdf")
 
@@ -49,10 +54,13 @@ def _environment() -> jinja2.Environment:
     )
 
 
-def render_html(ctx: dict) -> str:
-    """The report's HTML for a collected context (see `content.collect`)."""
+def render_html(ctx: dict, for_pdf: bool = False) -> str:
+    """The report's HTML for a collected context (see `content.collect`). `for_pdf` gives the markup the
+    PDF is laid out from: the same content with the provenance by group (the file-by-file list, 500-odd
+    rows, stays in the HTML and the warehouse, where the PDF names it); give it the figures as images
+    (`figures.png_images`) in `ctx["figures"]`."""
     css = resources.files("hopstudy.report").joinpath("templates", "report.css").read_text(encoding="utf-8")
-    return _environment().get_template("report.html.j2").render(css=css, **ctx)
+    return _environment().get_template("report.html.j2").render(css=css, for_pdf=for_pdf, **ctx)
 
 
 def parse_formats(formats: Sequence[str] | str) -> tuple[str, ...]:
@@ -67,18 +75,26 @@ def parse_formats(formats: Sequence[str] | str) -> tuple[str, ...]:
 
 
 def write_pdf(html: str, path: Path, base_url: str | None = None) -> Path:
-    """Render the report HTML to PDF with WeasyPrint (no network: only inline resources are used)."""
+    """Render the report HTML to PDF with WeasyPrint. Only data: URIs (the figures) are read; any other
+    URL stops the build (the report must be self-contained, no network, no files)."""
     import logging
 
     from weasyprint import HTML
+    from weasyprint.urls import FatalURLFetchingError, URLFetcher
 
     logging.getLogger("weasyprint").setLevel(logging.ERROR)
     logging.getLogger("fontTools").setLevel(logging.ERROR)
 
-    def no_fetch(url: str, *args, **kwargs):
-        raise HopstudyError(f"report: refusing to fetch {url} (the report must be self-contained)")
+    class InlineOnly(URLFetcher):
+        def fetch(self, url, headers=None):
+            if not url.startswith("data:"):
+                raise FatalURLFetchingError(f"report: refusing to fetch {url[:80]} (the report must be self-contained)")
+            return super().fetch(url, headers)
 
-    HTML(string=html, base_url=base_url, url_fetcher=no_fetch).write_pdf(str(path))
+    try:
+        HTML(string=html, base_url=base_url, url_fetcher=InlineOnly(fail_on_errors=True)).write_pdf(str(path))
+    except FatalURLFetchingError as e:
+        raise HopstudyError(str(e)) from None
     return path
 
 
@@ -89,8 +105,9 @@ def build_report(wh, formats: Sequence[str] | str = ("html", "pdf"), out_dir: st
     chosen = parse_formats(formats)
     t0 = time.perf_counter()
     now = now or datetime.now(UTC)
-    ctx = collect(wh, now=now)
-    html = render_html(ctx)
+    with png_images(keep_svg="html" in chosen) if "pdf" in chosen else nullcontext({}) as images:
+        ctx = collect(wh, now=now)
+    html = render_html(ctx) if "html" in chosen else ""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     stem = stem or f"report-{ctx['study_slug']}"
@@ -105,7 +122,8 @@ def build_report(wh, formats: Sequence[str] | str = ("html", "pdf"), out_dir: st
     if "pdf" in chosen:
         pdf_path = out / f"{stem}.pdf"
         tmp = pdf_path.with_suffix(".pdf.tmp")
-        write_pdf(html, tmp)
+        pdf_figures = {key: images.get(FIGURE_NAMES[key], "") for key in ctx["figures"]}
+        write_pdf(render_html({**ctx, "figures": pdf_figures}, for_pdf=True), tmp)
         tmp.replace(pdf_path)
     t2 = time.perf_counter()
     return ReportPaths(html=html_path, pdf=pdf_path, sections=tuple(s["title"] for s in ctx["sections"]),

@@ -6,6 +6,7 @@ stored: run `hopstudy predict PROTOCOL`") and a caveat at the top of the report.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
@@ -59,6 +60,9 @@ SECTIONS = (
 ANALYSIS_TABLES = ("table1_anova", "table2_pooled", "table3_pairwise", "table4_savings", "table5_foot_size",
                    "heights_vs_ce", "pooled_by_stiffness", "savings_by_ad", "several_starts", "accepted_jump_counts",
                    "predictions_vs_results", "whole_design_anova", "mixed_model", "power_analysis", "analysis_runs")
+
+FIGURE_NAMES = {"fig4": "fig4-energy", "fig5": "fig5-apex", "fig2": "fig2-sweep", "fig8": "fig8-trajectory",
+                "fig1": "fig1-ground-power", "passive": "fig-passive-draw", "predictions": "fig-predictions"}
 
 NOT_ANALYSED = "Not computed: run `hopstudy analyze`."
 
@@ -198,8 +202,8 @@ def _plan_section(wh, plan: dict | None) -> dict:
             "n_planned": int((pva["plan_id"].notna()).sum())}
 
 
-def _quality_section(wh, known: set[str], tables: dict[str, pd.DataFrame | None], alpha: float) -> dict:
-    raw = report_sql.raw_files(wh, known)
+def _quality_section(wh, known: set[str], raw: pd.DataFrame | None, tables: dict[str, pd.DataFrame | None],
+                     alpha: float) -> dict:
     by_kind = None
     damaged = None
     if raw is not None and not raw.empty:
@@ -635,9 +639,53 @@ def _relative_paths(raw: pd.DataFrame | None) -> tuple[pd.DataFrame | None, str]
     return raw.assign(path=[os.path.relpath(p, root) for p in raw["path"]]), root
 
 
-def _provenance(wh, known: set[str], plan: dict | None, proto: dict | None, now: datetime,
+_DAY_OF_FILE = re.compile(r"^(D\d+)-")
+
+
+def group_digest(sha256s) -> str:
+    """The SHA-256 of a group of raw files: of their SHA-256 hex strings, in the order given (path order),
+    each followed by a newline, so a group can be checked against `raw_files` without the file list."""
+    return hashlib.sha256("".join(f"{h}\n" for h in sha256s).encode("ascii")).hexdigest()
+
+
+def raw_file_groups(raw: pd.DataFrame) -> pd.DataFrame:
+    """The raw files (as `report_sql.raw_files` lists them: by kind, then path) grouped by day, the `D<n>-`
+    that starts the lab's file names; a file without one is a group of its own if it is the only one of its
+    kind, else with the others of its kind. Each group: its files by kind, bytes and `group_digest` (for a
+    file alone in its group, the file's own SHA-256, to check against the file itself)."""
+    names = [os.path.basename(p) for p in raw["path"]]
+    days = [m.group(1) if (m := _DAY_OF_FILE.match(n)) else "" for n in names]
+    undated = pd.Series(raw["kind"].to_numpy())[[not d for d in days]].value_counts()
+    labels = [d or (n if undated[k] == 1 else f"{k} files") for d, n, k in zip(days, names, raw["kind"])]
+    order = [(0, int(d[1:]), "") if d else (1, 0, lab) for d, lab in zip(days, labels)]
+    frame = raw.assign(group=labels, order=order).reset_index(drop=True)
+    rows = []
+    for _, part in sorted(frame.groupby("group", sort=False), key=lambda g: g[1]["order"].iloc[0]):
+        kinds = part["kind"].value_counts(sort=False)
+        files = ", ".join(f"{n} {k}" for k, n in kinds.items())
+        superseded = int((part["status"] != "current").sum())
+        if superseded:
+            files += f" ({superseded} superseded)"
+        rows.append({"group": part["group"].iloc[0], "files": files,
+                     "bytes": int(part["bytes"].sum()),
+                     "digest": part["sha256"].iloc[0] if len(part) == 1 else group_digest(part["sha256"])})
+    return pd.DataFrame(rows)
+
+
+def _provenance(wh, raw: pd.DataFrame | None, plan: dict | None, proto: dict | None, now: datetime,
                 analysis_runs: pd.DataFrame | None) -> dict:
-    raw, root = _relative_paths(report_sql.raw_files(wh, known))
+    raw, root = _relative_paths(raw)
+    groups = build_table(
+        "raw_file_groups", "Raw files by day", None if raw is None or raw.empty else raw_file_groups(raw),
+        [("group", "day / file", T), ("files", "files", T), ("bytes", "bytes", I),
+         ("digest", "group digest (SHA-256)", T)],
+        caption="Each group's digest is the SHA-256 of its files' SHA-256s (hex, each followed by a newline, "
+                "in the order of the file list: by kind, then path); a file alone in its group shows its own "
+                "SHA-256. The files and their SHA-256s are listed one by one in the warehouse table "
+                "raw_files (hopstudy sql \"SELECT kind, path, status, sha256 FROM raw_files ORDER BY kind, "
+                "path, ingested_at\") and in the HTML report's Provenance section"
+                + (f"; files under {root}." if root else "."),
+        missing="No raw files ingested yet.")
     table = build_table(
         "raw_files", "Raw files", raw,
         [("path", "file", T), ("kind", "kind", T), ("bytes", "bytes", I), ("status", "status", T),
@@ -649,7 +697,8 @@ def _provenance(wh, known: set[str], plan: dict | None, proto: dict | None, now:
     if analysis_runs is not None and not analysis_runs.empty:
         col = next((c for c in ("finished_at", "created_at", "computed_at", "started_at") if c in analysis_runs), None)
         last = str(analysis_runs.sort_values(col).iloc[-1][col]) if col else None
-    return {"raw": table, "plan_seed": None if plan is None else plan["seed"],
+    return {"raw": table, "groups": groups, "n_files": 0 if raw is None else len(raw),
+            "plan_seed": None if plan is None else plan["seed"],
             "plan_id": None if plan is None else plan["plan_id"],
             "plan_sha256": None if plan is None else plan["plan_sha256"],
             "protocol_id": None if proto is None else proto["protocol_id"],
@@ -689,6 +738,7 @@ def collect(wh, now: datetime) -> dict:
     plan = report_sql.latest_plan(wh) if "plans" in known else None
     stale, stale_text = _analysis_state(wh)
     tables = {name: report_sql.read_relation(wh, name, known) for name in ANALYSIS_TABLES}
+    raw = report_sql.raw_files(wh, known)
     caveats = []
     if stale_text:
         caveats.append(stale_text)
@@ -708,19 +758,21 @@ def collect(wh, now: datetime) -> dict:
     traj = _trajectories(wh, known, stored_protocol, predictions["run_id"])
     fit, points = report_sql.passive_fit(wh, known)
     duration = float(protocol.get("duration_min") or 12.0) if protocol["present"] else 12.0
+    names = FIGURE_NAMES
     figs = {
         "fig4": figures.condition_means_figure(
             energy if energy is not None else pd.DataFrame(), "joules_per_jump", "joules per jump (mean \u00b1 SE)",
-            "fig4-energy"),
+            names["fig4"]),
         "fig5": figures.condition_means_figure(
             apex if apex is not None else pd.DataFrame(), "apex_m", "apex height of the centre of mass (mm, mean \u00b1 SE)",
-            "fig5-apex", scale=1000.0),
-        "fig2": figures.sweep_figure(predictions["sweep"]),
-        "fig8": figures.trajectory_figure(traj.get("ce"), traj.get("ad"), traj.get("leg", 0.27),
-                                          _traj_caption(traj)) if traj else figures.trajectory_figure(None, None, 0.27, ""),
-        "fig1": figures.ground_power_figure(traj.get("ce"), traj.get("ad"), traj.get("ground"), _traj_caption(traj)),
-        "passive": figures.passive_fit_figure(points, _passive_fit(fit, points, duration), duration),
-        "predictions": figures.predictions_figure(predictions["fig_rows"]),
+            names["fig5"], scale=1000.0),
+        "fig2": figures.sweep_figure(predictions["sweep"], names["fig2"]),
+        "fig8": figures.trajectory_figure(traj.get("ce"), traj.get("ad"), traj.get("leg", 0.27), _traj_caption(traj),
+                                          names["fig8"]),
+        "fig1": figures.ground_power_figure(traj.get("ce"), traj.get("ad"), traj.get("ground"), _traj_caption(traj),
+                                            names["fig1"]),
+        "passive": figures.passive_fit_figure(points, _passive_fit(fit, points, duration), duration, names["passive"]),
+        "predictions": figures.predictions_figure(predictions["fig_rows"], names["predictions"]),
     }
     title = protocol.get("title") if protocol["present"] else "hopstudy report"
     name = proto["name"] if proto else "study"
@@ -736,7 +788,7 @@ def collect(wh, now: datetime) -> dict:
         "verdict": by_key,
         "protocol": protocol,
         "plan": _plan_section(wh, plan),
-        "quality": _quality_section(wh, known, tables, alpha),
+        "quality": _quality_section(wh, known, raw, tables, alpha),
         "energy": _energy_tables(tables, alpha, design, by_key),
         "savings": _savings_tables(tables, alpha),
         "foot": _foot_tables(tables, alpha, design, by_key),
@@ -746,7 +798,7 @@ def collect(wh, now: datetime) -> dict:
         "traj": {k: v for k, v in traj.items() if k not in ("ce", "ad", "ground")},
         "passive": {"fit": fit, "n_points": 0 if points is None else len(points), "duration_min": duration},
         "figures": figs,
-        "provenance": _provenance(wh, known, plan, proto, now, tables.get("analysis_runs")),
+        "provenance": _provenance(wh, raw, plan, proto, now, tables.get("analysis_runs")),
         "alpha": alpha,
     }
 
@@ -758,4 +810,4 @@ def _traj_caption(traj: dict) -> str:
             f"({traj['mode']} mode)")
 
 
-__all__ = ["SECTIONS", "collect"]
+__all__ = ["FIGURE_NAMES", "SECTIONS", "collect"]

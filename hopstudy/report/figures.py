@@ -10,6 +10,7 @@ style, so the figures read in greyscale too (paper Figures 4 and 5 use the same 
 
 from __future__ import annotations
 
+import base64
 import io
 import math
 import re
@@ -48,6 +49,8 @@ _RC = {
 
 
 _KEPT: ContextVar[dict[str, Figure] | None] = ContextVar("kept_figures", default=None)
+_IMAGES: ContextVar[tuple[dict[str, str], bool] | None] = ContextVar("png_images", default=None)
+PNG_DPI = 150
 
 
 class ReportFigure(Figure):
@@ -73,12 +76,39 @@ def kept_figures() -> Iterator[dict[str, Figure]]:
         _KEPT.reset(token)
 
 
+@contextmanager
+def png_images(keep_svg: bool = True) -> Iterator[dict[str, str]]:
+    """Within the block every figure function also draws its figure as a PNG at `PNG_DPI` and keeps it in
+    the yielded dict under the figure's name, as `<img>` markup with a data: URI: the PDF's figures
+    (WeasyPrint draws an image in a fraction of the time it takes to draw the same figure from SVG).
+    With `keep_svg` False the functions return '' instead of SVG text (a report without HTML)."""
+    images: dict[str, str] = {}
+    token = _IMAGES.set((images, keep_svg))
+    try:
+        yield images
+    finally:
+        _IMAGES.reset(token)
+
+
+def _png_img(fig: Figure, name: str) -> str:
+    buf = io.BytesIO()
+    with matplotlib.rc_context(_RC):
+        fig.savefig(buf, format="png", dpi=PNG_DPI, bbox_inches="tight", pad_inches=0.04, metadata={"Software": None})
+    data = base64.b64encode(buf.getvalue()).decode("ascii")
+    return f'<img class="figure-img" data-figure="{name}" alt="" src="data:image/png;base64,{data}">'
+
+
 def _svg(fig: Figure, name: str) -> str:
     """Serialise a figure to an SVG element sized by CSS (ids salted by `name` so figures can share a page)."""
     kept = _KEPT.get()
     if kept is not None:
         kept[name] = fig
         return ""
+    images = _IMAGES.get()
+    if images is not None:
+        images[0][name] = _png_img(fig, name)
+        if not images[1]:
+            return ""
     buf = io.StringIO()
     with matplotlib.rc_context({"svg.hashsalt": name, **_RC}):
         fig.savefig(buf, format="svg", bbox_inches="tight", pad_inches=0.04, metadata={"Date": None})
