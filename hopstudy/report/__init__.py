@@ -122,7 +122,7 @@ def build_report(wh, formats: Sequence[str] | str = ("html", "pdf"), out_dir: st
     if "pdf" in chosen:
         pdf_path = out / f"{stem}.pdf"
         tmp = pdf_path.with_suffix(".pdf.tmp")
-        pdf_figures = {key: images.get(FIGURE_NAMES[key], "") for key in ctx["figures"]}
+        pdf_figures = {key: images[FIGURE_NAMES[key]] for key in ctx["figures"]}
         write_pdf(render_html({**ctx, "figures": pdf_figures}, for_pdf=True), tmp)
         tmp.replace(pdf_path)
     t2 = time.perf_counter()
