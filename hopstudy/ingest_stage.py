@@ -22,17 +22,13 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     import pandas as pd
 
+    from hopstudy.ingest.icharger import ChargeLog
     from hopstudy.protocol import Protocol
 
 from hopstudy import userfiles
-from hopstudy.energy import fit_passive
 from hopstudy.errors import HopstudyError, RowErrors, WarehouseWriteError
 from hopstudy.ingest import fields
 from hopstudy.ingest.detect import check_kind, detect_kind
-from hopstudy.ingest.icharger import ChargeLog, read_icharger
-from hopstudy.ingest.logview_csv import decode_text, looks_like_logview, read_logview_csv
-from hopstudy.ingest.passive import read_passive
-from hopstudy.ingest.sheet import read_sheet
 from hopstudy.ingest.stringpot import REASONS, PotLog, parse_header, read_pot_log
 from hopstudy.store import ingest_sql
 from hopstudy.store.db import DatabaseError, Warehouse
@@ -270,6 +266,9 @@ def _begin_version(ctx: _Context, raw: _Raw, kind: str, lines_total: int, lines_
 # -- charger logs -----------------------------------------------------------------------------
 
 def parse_charger(raw: _Raw) -> ChargeLog:
+    from hopstudy.ingest.icharger import read_icharger
+    from hopstudy.ingest.logview_csv import decode_text, looks_like_logview, read_logview_csv
+
     if looks_like_logview(decode_text(raw.data[:4096])):
         return read_logview_csv(raw.data, raw.path)
     return read_icharger(raw.data, raw.path)
@@ -410,6 +409,8 @@ def _excluded(ctx: _Context, raw: _Raw, line_no: int, log_raw: _Raw, log: Charge
 
 def _fit_points(points: pd.DataFrame, protocol: Protocol, source: str):
     """The passive-draw fit of the calibration points that are in it (no `excluded_reason`)."""
+    from hopstudy.energy import fit_passive
+
     used = points[points["excluded_reason"].isna()]
     return fit_passive(used["duration_min"], used["charged_mah"], at_duration_min=protocol.experiment.duration_min,
                        min_points=protocol.passive_draw.min_points,
@@ -427,6 +428,8 @@ def _passive(ctx: _Context, raw: _Raw) -> FileResult:
     done = _unchanged(ctx, raw, "passive")
     if done and not _links_changed(ctx, raw, "passive"):
         return done
+    from hopstudy.ingest.passive import read_passive
+
     points, lines_total = read_passive(raw.data, raw.path)
     protocol = _protocol(ctx)
     logs: list[tuple[_Raw, ChargeLog]] = []
@@ -638,6 +641,9 @@ def _links_changed(ctx: _Context, raw: _Raw, kind: str = "sheet") -> bool:
 
 def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
     import pandas as pd
+
+    from hopstudy.ingest.sheet import read_sheet
+
     done = _unchanged(ctx, raw, "sheet")
     if done and not _links_changed(ctx, raw):
         return done
@@ -798,9 +804,9 @@ def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: s
         if found is not None:
             jobs.append((_ORDER[found], str(p), p, found))
     jobs.sort()
-    before = ingest_sql.experiments_snapshot(wh)
     ahead = _ReadAhead([(p, k) for _, _, p, k in jobs], experiment_id, ingest_sql.current_shas(wh))
     try:
+        before = ingest_sql.experiments_snapshot(wh)  # while the first logs are read
         for _, _, p, k in jobs:
             attempt(p, lambda p=p, k=k: _ingest_one(ctx, p, k, ahead.take(k)))
     finally:

@@ -227,10 +227,15 @@ def test_cli_modules_are_named_for_their_commands():
     assert sorted(COMMANDS) == sorted(found)
 
 
+OTHER_KINDS = {"hopstudy.ingest.icharger", "hopstudy.ingest.logview_csv", "hopstudy.ingest.sheet",
+               "hopstudy.ingest.passive", "hopstudy.energy", "hopstudy.protocol"}
+
+
 def test_ingesting_a_clean_pot_log_needs_neither_pandas_nor_the_kernels(tmp_path):
     """The common ingest (one clean pot log) runs the whole command in a process that never loads pandas,
     scipy, statsmodels or numba: a lab re-ingests hundreds of these, and pandas' import alone costs
-    more than the parse."""
+    more than the parse. Nor pydantic (typer's conversion of the command's values, the protocol's
+    models), nor the readers and fits of the other kinds of raw file."""
     from hopstudy.pipeline import open_warehouse
     from hopstudy.synth.potlog import parametric_apex_com_m, write_pot_log
 
@@ -248,5 +253,6 @@ def test_ingesting_a_clean_pot_log_needs_neither_pandas_nor_the_kernels(tmp_path
     loaded = set(json.loads(run.stdout.splitlines()[-1]))
     assert "ingested" in run.stdout and "hopstudy.ingest.stringpot" in loaded
     assert {m.split(".")[0] for m in loaded} & {"pandas", "scipy", "statsmodels", "numba", "matplotlib"} == set()
+    assert {m for m in loaded if m.split(".")[0] == "pydantic" or m in OTHER_KINDS} == set()
     with open_warehouse(db, read_only=True) as wh:
         assert wh.con.execute("SELECT count(*) FROM pot_samples").fetchone()[0] > 29000

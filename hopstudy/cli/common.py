@@ -6,13 +6,69 @@ from __future__ import annotations
 import os
 import sys
 from collections.abc import Callable
+from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
-from typing import Annotated, TypeVar
+from typing import Annotated, Any, TypeVar, get_args, get_origin
 
 import typer
+import typer.core
 from rich.console import Console
 
 from hopstudy.errors import HopstudyError
+
+_TYPERS_OWN = object()
+
+
+def plain_conversion(annotation: Any, info: Any, value: Any, param: Any = None, ctx: Any = None) -> Any:
+    """typer's conversion of a command-line value when it needs no pydantic, else `_TYPERS_OWN`: a str for
+    a str; a str or path for a path (typer's own checks of it run); an int or float left as it is for a
+    number without bounds (a default); a list of str or paths item by item."""
+    if info.parser is not None or info.path_type is not None or info.allow_dash or info.resolve_path:
+        return _TYPERS_OWN
+    if get_origin(annotation) is list:
+        items = value if isinstance(value, (list, tuple)) else [value]
+        done = [plain_conversion(get_args(annotation)[0], info, item, param, ctx) for item in items]
+        return _TYPERS_OWN if _TYPERS_OWN in done else done
+    if annotation is str and type(value) is str:
+        return value
+    if annotation is Path and (type(value) is str or isinstance(value, Path)):
+        return coerce_cli_path(Path(value), info, path_type=Path, param=param, ctx=ctx)
+    if annotation in (int, float) and type(value) is annotation and info.min is None and info.max is None:
+        return value
+    return _TYPERS_OWN
+
+
+try:
+    from typer._coercion import RuntimeParam, build_runtime_param
+    from typer._param_types import coerce_cli_path
+except ImportError:  # a typer that converts values without pydantic: nothing to spare
+    RuntimeParam = None
+
+if RuntimeParam is not None and getattr(typer.core, "build_runtime_param", None) is build_runtime_param:
+
+    @dataclass(frozen=True)
+    class _PlainFirst(RuntimeParam):
+        """One parameter's conversion: `plain_conversion` where it applies, else typer's own, built when
+        first needed. typer 0.29 builds a pydantic TypeAdapter for every parameter of the command run
+        (even one left at None) and importing pydantic costs more than an ingest's parse."""
+
+        descriptor: Any = None
+
+        @cached_property
+        def _typers_own(self) -> RuntimeParam:
+            return build_runtime_param(self.descriptor)
+
+        def _coerce_value(self, value: Any, param: Any, ctx: Any) -> Any:
+            done = plain_conversion(self.annotation, self.parameter_info, value, param, ctx)
+            return self._typers_own._coerce_value(value, param=param, ctx=ctx) if done is _TYPERS_OWN else done
+
+    def _plain_first(descriptor: Any) -> RuntimeParam:
+        if descriptor.file_annotation is not None:
+            return build_runtime_param(descriptor)
+        return _PlainFirst(descriptor.parameter_info, descriptor.annotation, descriptor)
+
+    typer.core.build_runtime_param = _plain_first
 
 app = typer.Typer(
     name="hopstudy",

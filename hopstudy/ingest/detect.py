@@ -5,7 +5,6 @@ from __future__ import annotations
 import re
 
 from hopstudy.errors import HopstudyError
-from hopstudy.ingest.logview_csv import decode_text, looks_like_logview
 from hopstudy.ingest.stringpot import MAGIC
 
 KINDS = ("sheet", "charger", "passive", "pot")
@@ -24,6 +23,8 @@ def detect_kind(data: bytes, path: object = "<file>") -> str:
         if line.startswith(b"@Model") or _RECORD.match(line):
             return "charger"
         break
+    from hopstudy.ingest.logview_csv import decode_text, looks_like_logview
+
     text = decode_text(head)
     if looks_like_logview(text):
         return "charger"
