@@ -177,8 +177,10 @@ def test_commands_start_without_the_heavy_libraries():
                              env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120, check=True)
         return set(json.loads(run.stdout))
 
-    command = {m.split(".")[0] for m in loaded("hopstudy.cli", "hopstudy.status", "hopstudy.store.query",
-                                                 "hopstudy.pipeline")}
+    from hopstudy.cli import COMMANDS
+
+    command = {m.split(".")[0] for m in loaded("hopstudy.cli", *(f"hopstudy.cli.{c}_cmd" for c in COMMANDS),
+                                                 "hopstudy.status", "hopstudy.store.query", "hopstudy.pipeline")}
     assert "duckdb" in command and command & set(HEAVY) == set()
     reader = loaded("hopstudy.ingest.stringpot", "hopstudy.ingest.sheet", "hopstudy.ingest.detect")
     assert "hopstudy.ingest.stringpot" in reader
@@ -235,7 +237,7 @@ def test_ingesting_a_clean_pot_log_needs_neither_pandas_nor_the_kernels(tmp_path
     """The common ingest (one clean pot log) runs the whole command in a process that never loads pandas,
     scipy, statsmodels or numba: a lab re-ingests hundreds of these, and pandas' import alone costs
     more than the parse. Nor pydantic (typer's conversion of the command's values, the protocol's
-    models), nor the readers and fits of the other kinds of raw file."""
+    models), nor the readers and fits of the other kinds of raw file, nor the other commands' modules."""
     from hopstudy.pipeline import open_warehouse
     from hopstudy.synth.potlog import parametric_apex_com_m, write_pot_log
 
@@ -254,5 +256,6 @@ def test_ingesting_a_clean_pot_log_needs_neither_pandas_nor_the_kernels(tmp_path
     assert "ingested" in run.stdout and "hopstudy.ingest.stringpot" in loaded
     assert {m.split(".")[0] for m in loaded} & {"pandas", "scipy", "statsmodels", "numba", "matplotlib"} == set()
     assert {m for m in loaded if m.split(".")[0] == "pydantic" or m in OTHER_KINDS} == set()
+    assert {m for m in loaded if m.startswith("hopstudy.cli.") and m.endswith("_cmd")} == {"hopstudy.cli.ingest_cmd"}
     with open_warehouse(db, read_only=True) as wh:
         assert wh.con.execute("SELECT count(*) FROM pot_samples").fetchone()[0] > 29000
