@@ -8,18 +8,18 @@ are a new version, and what derived from the old version is marked stale (never 
 from __future__ import annotations
 
 import difflib
-import hashlib
 import math
 import os
 import re
 import stat
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from concurrent.futures import Future
+
     import pandas as pd
 
     from hopstudy.ingest.icharger import ChargeLog
@@ -28,6 +28,11 @@ if TYPE_CHECKING:
 from hopstudy import userfiles
 from hopstudy.errors import HopstudyError, RowErrors, WarehouseWriteError
 from hopstudy.ingest import fields
+from hopstudy.ingest.ahead import ORDER as _ORDER
+from hopstudy.ingest.ahead import Raw as _Raw
+from hopstudy.ingest.ahead import ReadAhead, parse_charger
+from hopstudy.ingest.ahead import read_raw as _read
+from hopstudy.ingest.ahead import stamp as _stamp
 from hopstudy.ingest.detect import check_kind, detect_kind
 from hopstudy.ingest.stringpot import REASONS, PotLog, parse_header, read_pot_log
 from hopstudy.store import ingest_sql
@@ -39,8 +44,6 @@ from hopstudy.store.plan_sql import (
     plan_slots,
     plan_vs_actual_rows,
 )
-
-_ORDER = {"passive": 0, "charger": 1, "pot": 2, "sheet": 3}
 
 
 @dataclass(frozen=True)
@@ -130,29 +133,6 @@ class _Context:
     raw_root: Path | None = None
     charge_logs: dict[str, ChargeLog] = field(default_factory=dict)  # parsed in this ingest, by SHA-256
     read_shas: dict[str, tuple[tuple[int, int], str]] = field(default_factory=dict)  # path -> (size, mtime), sha
-
-
-@dataclass(frozen=True)
-class _Raw:
-    path: str
-    data: bytes
-    sha256: str
-    stamp: tuple[int, int] = (-1, -1)  # the file's size and mtime (ns) just before it was read
-
-
-def _stamp(path: Path) -> tuple[int, int]:
-    try:
-        st = os.stat(path)
-    except OSError:
-        return (-1, -1)
-    return (st.st_size, st.st_mtime_ns)
-
-
-def _read(path: Path, kind: str) -> _Raw:
-    """A raw file's bytes and hash: a regular file within the kind's size limit, checked before reading."""
-    stamp = _stamp(path)
-    data = userfiles.read_bytes(path, kind)
-    return _Raw(str(userfiles.resolved(path)), data, hashlib.sha256(data).hexdigest(), stamp)
 
 
 def _remember(ctx: _Context, raw: _Raw) -> None:
@@ -264,15 +244,6 @@ def _begin_version(ctx: _Context, raw: _Raw, kind: str, lines_total: int, lines_
 
 
 # -- charger logs -----------------------------------------------------------------------------
-
-def parse_charger(raw: _Raw) -> ChargeLog:
-    from hopstudy.ingest.icharger import read_icharger
-    from hopstudy.ingest.logview_csv import decode_text, looks_like_logview, read_logview_csv
-
-    if looks_like_logview(decode_text(raw.data[:4096])):
-        return read_logview_csv(raw.data, raw.path)
-    return read_icharger(raw.data, raw.path)
-
 
 def _charge_log(ctx: _Context, raw: _Raw, parsed: ChargeLog | HopstudyError | None = None) -> ChargeLog:
     """The parsed charger log (parsed ahead, or earlier in this ingest by a calibration or a sheet that
@@ -773,10 +744,12 @@ def refit_passive_naming(wh: Warehouse, charger_sha256: str) -> list[str]:
 
 def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: str | None = None,
                  protocol: Protocol | None = None, raw_root: str | Path | None = None,
-                 keep_going: bool = False) -> IngestReport:
+                 keep_going: bool = False, early: ReadAhead | None = None) -> IngestReport:
     """Ingest raw files (or folders of them); the sheet's charger_log and pot_log are followed, and must
     lie inside the sheet's folder or `raw_root`. Each file is atomic. A bad file raises its error, or
-    with `keep_going` is refused (listed in `refused` with every reason) and the other files go on."""
+    with `keep_going` is refused (listed in `refused` with every reason) and the other files go on.
+    `early`: `ReadAhead.early` of the same paths, kind and experiment id, started before the warehouse
+    was opened (used if it read the logs this ingest reads first)."""
     if kind is not None:
         check_kind(kind)
     if experiment_id is not None:
@@ -804,7 +777,8 @@ def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: s
         if found is not None:
             jobs.append((_ORDER[found], str(p), p, found))
     jobs.sort()
-    ahead = _ReadAhead([(p, k) for _, _, p, k in jobs], experiment_id, ingest_sql.current_shas(wh))
+    logs, stored = [(p, k) for _, _, p, k in jobs], ingest_sql.current_shas(wh)
+    ahead = (early and early.resume(logs, experiment_id, stored)) or ReadAhead(logs, experiment_id, stored)
     try:
         before = ingest_sql.experiments_snapshot(wh)  # while the first logs are read
         for _, _, p, k in jobs:
@@ -845,58 +819,6 @@ def _ingest_one(ctx: _Context, p: Path, kind: str, ahead: Future | None = None) 
     _remember(ctx, raw)
     if raw.path not in ctx.done:
         ctx.done[raw.path] = _store(ctx, raw, kind, parsed)
-
-
-def _read_and_parse(p: Path, kind: str, experiment_id: str | None, stored: dict[str, str]):
-    """A pot or charger log read, hashed and parsed (no warehouse: this runs beside the writer). A file
-    whose bytes are the stored current version is not parsed (its handler stops at `unchanged`); a
-    reader's error is returned, to be raised where the handler would have parsed."""
-    raw = _read(p, kind)
-    if stored.get(raw.path) == raw.sha256:
-        return raw, None
-    try:
-        return raw, (read_pot_log(raw.data, raw.path, experiment_id) if kind == "pot" else parse_charger(raw))
-    except HopstudyError as exc:
-        return raw, exc
-
-
-class _ReadAhead:
-    """Pot and charger logs read and parsed in a second thread a few files ahead of the one being stored:
-    the readers (numpy, Arrow) and DuckDB's inserts release the GIL, so the two cores work at once while
-    only the main thread writes. At most AHEAD files wait in memory. `take` is called once per job, in
-    the jobs' order."""
-
-    AHEAD = 2
-    KINDS = ("pot", "charger")
-
-    def __init__(self, jobs: list[tuple[Path, str]], experiment_id: str | None, stored: dict[str, str]):
-        self.queue = [(p, k) for p, k in jobs if k in self.KINDS]
-        self.experiment_id = experiment_id
-        self.stored = stored
-        self.futures: list[Future] = []
-        self.submitted = 0
-        self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="hopstudy-read") if self.queue else None
-        self._fill()
-
-    def _fill(self) -> None:
-        while self.pool is not None and self.submitted < len(self.queue) and len(self.futures) < self.AHEAD:
-            p, kind = self.queue[self.submitted]
-            self.futures.append(self.pool.submit(_read_and_parse, p, kind, self.experiment_id, self.stored))
-            self.submitted += 1
-
-    def take(self, kind: str) -> Future | None:
-        """The read-ahead of the next job of this kind (None for a kind not read ahead)."""
-        if kind not in self.KINDS:
-            return None
-        ahead = self.futures.pop(0)
-        self._fill()
-        return ahead
-
-    def close(self) -> None:
-        if self.pool is not None:
-            for f in self.futures:
-                f.cancel()
-            self.pool.shutdown(wait=True)
 
 
 _WATCHED = (("date", "date"), ("starts", "starts"), ("jumps", "jumps"), ("duration_min", "duration"),

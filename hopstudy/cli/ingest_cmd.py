@@ -42,15 +42,22 @@ def ingest(
 
     Example: hopstudy ingest raw/2021-03/sheet.csv --raw-root raw   (its logs may lie anywhere under raw/)
     """
-    from hopstudy.ingest_stage import ingest_paths
+    from hopstudy.ingest.ahead import ReadAhead
 
-    proto = None
-    if protocol:
-        from hopstudy.protocol import load_protocol
+    early = ReadAhead.early(paths, kind, experiment)  # the first logs are read while DuckDB loads and the warehouse opens
+    try:
+        from hopstudy.ingest_stage import ingest_paths
 
-        proto = load_protocol(protocol)
-    used, report = with_warehouse(warehouse, lambda wh: (wh.path, ingest_paths(
-        wh, paths, kind=kind, experiment_id=experiment, protocol=proto, raw_root=raw_root, keep_going=True)), say=False)
+        proto = None
+        if protocol:
+            from hopstudy.protocol import load_protocol
+
+            proto = load_protocol(protocol)
+        used, report = with_warehouse(warehouse, lambda wh: (wh.path, ingest_paths(
+            wh, paths, kind=kind, experiment_id=experiment, protocol=proto, raw_root=raw_root, keep_going=True,
+            early=early)), say=False)
+    finally:
+        early.close()
     for f in report.files:
         damage = f", {f.lines_damaged} damaged line(s)" if f.lines_damaged else ""
         out.print(f"{f.outcome:11s} {f.kind:7s} v{f.version} {f.path} ({f.lines_total} lines{damage})", markup=False)
