@@ -419,8 +419,9 @@ def insert_experiments(wh: Warehouse, sha256: str, sheet_path: str, rows: pd.Dat
 
 def experiments_snapshot(wh: Warehouse) -> dict[tuple[str, int], dict]:
     """The `experiments` view as it stands, run by run (experiment id, run) -> row (to tell what an ingest
-    changed)."""
-    if not wh.has_relation("experiments"):
+    changed); without a current sheet row it is empty, known without planning the view (an ingest of
+    logs before their sheet)."""
+    if not wh.con.execute("SELECT 1 FROM experiments_raw WHERE status = 'current' LIMIT 1").fetchone():
         return {}
     cur = wh.con.execute("SELECT * FROM experiments ORDER BY experiment_id, run")
     names = [d[0] for d in cur.description]
