@@ -66,14 +66,21 @@ def test_status_counts_what_is_planned_run_damaged_and_pending(study_wh):
     assert "next: hopstudy review  (" in text
 
 
+_SAMPLES_BY_LOG = ("SELECT source_sha256, count(*), sum(t_ms), sum(counts), sum(line_no), max(t_s) FROM pot_samples"
+                   " GROUP BY 1 ORDER BY 1")
+
+
 def test_export_import_round_trip_is_exact(study_wh, tmp_path):
     path, _, _ = study_wh
     with Warehouse.open(path, read_only=True) as wh:
         before = table_fingerprints(wh)
         export_warehouse(wh, tmp_path / "export")
         jumps_before = wh.con.execute("SELECT * FROM jumps ORDER BY jump_id").df()
+        samples_before = wh.con.execute(_SAMPLES_BY_LOG).fetchall()
+        n_pot = wh.con.execute("SELECT count(*) FROM pot_logs").fetchone()[0]
     manifest = json.loads((tmp_path / "export" / "hopstudy-export.json").read_text())
     assert manifest["tables"]["pot_sample_rows"]["rows"] > 0 and (tmp_path / "export" / "experiments_raw.parquet").exists()
+    assert manifest["tables"]["pot_log_keys"]["rows"] == n_pot > 0
     charges = manifest["tables"]["charges"]
     assert charges["file"] == "charges.parquet"
     assert charges["sha256"] == hashlib.sha256((tmp_path / "export" / "charges.parquet").read_bytes()).hexdigest()
@@ -86,6 +93,7 @@ def test_export_import_round_trip_is_exact(study_wh, tmp_path):
     with Warehouse.open(tmp_path / "copy.duckdb", read_only=True) as wh:
         assert table_fingerprints(wh) == before
         jumps_after = wh.con.execute("SELECT * FROM jumps ORDER BY jump_id").df()
+        assert wh.con.execute(_SAMPLES_BY_LOG).fetchall() == samples_before
         assert row_fingerprint(wh.con, "charges") == charges["row_fingerprint"]
     assert jumps_after.equals(jumps_before)
     copy_bytes = (tmp_path / "copy.duckdb").read_bytes()

@@ -251,7 +251,8 @@ def make_pot_current(wh: Warehouse, sha256: str) -> None:
 
 
 def insert_pot_log(wh: Warehouse, sha256: str, path: str, pot: PotLog) -> None:
-    """One pot log: its header row, its segments, every sample (Arrow, one INSERT), its gaps."""
+    """One pot log: its header row, its key, its segments, every sample (Arrow, one INSERT, keyed by the
+    log's small integer key rather than its SHA-256), its gaps."""
     h = pot.header
     mode = (_arrow(pot.mode) if pot.mode is not None else pa.nulls(pot.n_samples, pa.int16()))
     samples = pa.table({
@@ -279,10 +280,13 @@ def insert_pot_log(wh: Warehouse, sha256: str, path: str, pot: PotLog) -> None:
          h.has_mode, pot.n_samples, pot.n_segments, pot.n_dropped_packets, pot.lines_total,
          pot.lines_damaged, h.header_lines],
     )
+    key = int(con.execute(
+        "INSERT INTO pot_log_keys SELECT coalesce(max(pot_log_key), 0) + 1, ? FROM pot_log_keys RETURNING pot_log_key",
+        [sha256]).fetchone()[0])
     with wh.registered("_pot_samples", samples), wh.registered("_pot_segments", segments), \
             wh.registered("_pot_gaps", gaps):
         con.execute("INSERT INTO pot_sample_rows SELECT ?, segment, seq, t_ms, counts, mode, line_no"
-                    " FROM _pot_samples", [sha256])
+                    " FROM _pot_samples", [key])
         con.execute("INSERT INTO pot_segments SELECT ?, segment, offset_s, first_line_no, n_samples"
                     " FROM _pot_segments", [sha256])
         con.execute("INSERT INTO pot_gaps SELECT ?, segment, t_before_s, t_after_s, missing_packets, damaged_lines"

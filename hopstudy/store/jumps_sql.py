@@ -40,7 +40,8 @@ def pot_trace(wh: Warehouse, source_sha256: str, t_from_s: float | None = None,
     """Samples of one pot log in time order (optionally a time range) as numpy arrays:
     t_s, com_m, segment, t_ms, counts, line_no."""
     calibration = pot_calibrations(wh, source_sha256).get(source_sha256)
-    trace, _ = _read_trace(wh.con, source_sha256, calibration, segment_offsets(wh, source_sha256).get(source_sha256))
+    trace, _ = _read_trace(wh.con, pot_log_keys(wh, source_sha256).get(source_sha256), calibration,
+                           segment_offsets(wh, source_sha256).get(source_sha256))
     if t_from_s is not None:
         keep = (trace["t_s"] >= t_from_s) & (trace["t_s"] <= t_to_s)
         trace = {k: v[keep] for k, v in trace.items()}
@@ -57,15 +58,16 @@ def pot_traces(wh: Warehouse, source_sha256s: list[str]) -> Iterator[tuple[str, 
 
     calibrations = pot_calibrations(wh)
     offsets = segment_offsets(wh)
+    keys = pot_log_keys(wh)
     if wh.in_transaction or len(source_sha256s) < 2:
         for sha in source_sha256s:
-            yield sha, *_read_trace(wh.con, sha, calibrations.get(sha), offsets.get(sha))
+            yield sha, *_read_trace(wh.con, keys.get(sha), calibrations.get(sha), offsets.get(sha))
         return
     reader = wh.con.cursor()
     try:
         with ThreadPoolExecutor(max_workers=1) as pool:
             def read(sha: str):
-                return _read_trace(reader, sha, calibrations.get(sha), offsets.get(sha))
+                return _read_trace(reader, keys.get(sha), calibrations.get(sha), offsets.get(sha))
 
             ahead = pool.submit(read, source_sha256s[0])
             for k, sha in enumerate(source_sha256s):
@@ -86,6 +88,13 @@ def pot_calibrations(wh: Warehouse, source_sha256: str | None = None) -> dict[st
     return {r[0]: (float(r[1]), float(r[2]), float(r[3])) for r in rows}
 
 
+def pot_log_keys(wh: Warehouse, source_sha256: str | None = None) -> dict[str, int]:
+    """source_sha256 -> the small integer key its stored samples carry (one log or all)."""
+    where, params = ("WHERE source_sha256 = ?", [source_sha256]) if source_sha256 is not None else ("", [])
+    return {sha: int(key) for sha, key in wh.con.execute(
+        f"SELECT source_sha256, pot_log_key FROM pot_log_keys {where}", params).fetchall()}
+
+
 def segment_offsets(wh: Warehouse, source_sha256: str | None = None) -> dict[str, dict[int, float]]:
     """source_sha256 -> {segment: offset_s} (t_s = t_ms / 1000 + offset_s), one log or all."""
     where, params = ("WHERE source_sha256 = ?", [source_sha256]) if source_sha256 is not None else ("", [])
@@ -96,12 +105,12 @@ def segment_offsets(wh: Warehouse, source_sha256: str | None = None) -> dict[str
     return out
 
 
-def _read_trace(con, source_sha256: str, calibration: tuple[float, float, float] | None,
+def _read_trace(con, pot_log_key: int | None, calibration: tuple[float, float, float] | None,
                 offsets: dict[int, float] | None) -> tuple[dict[str, np.ndarray], float]:
-    """One log's stored rows with `t_s` and `com_m` added, in time order, and the centre-of-mass offset
-    its first stored sample carries (0 for a log without samples)."""
-    table = con.sql("SELECT segment, t_ms, counts, line_no FROM pot_sample_rows WHERE source_sha256 = ?",
-                    params=[source_sha256]).to_arrow_table()
+    """One log's stored rows (by its key) with `t_s` and `com_m` added, in time order, and the
+    centre-of-mass offset its first stored sample carries (0 for a log without samples)."""
+    table = con.sql("SELECT segment, t_ms, counts, line_no FROM pot_sample_rows WHERE pot_log_key = ?",
+                    params=[-1 if pot_log_key is None else pot_log_key]).to_arrow_table()
     raw = {name: table.column(name).to_numpy() for name in ("segment", "t_ms", "counts", "line_no")}
     if calibration is None or not offsets:
         raw = {k: v[:0] for k, v in raw.items()}
