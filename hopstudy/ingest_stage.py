@@ -133,6 +133,7 @@ class _Context:
     raw_root: Path | None = None
     charge_logs: dict[str, ChargeLog] = field(default_factory=dict)  # parsed in this ingest, by SHA-256
     read_shas: dict[str, tuple[tuple[int, int], str]] = field(default_factory=dict)  # path -> (size, mtime), sha
+    known: ingest_sql.KnownFiles | None = None  # what the warehouse holds; None: load again before use
 
 
 def _remember(ctx: _Context, raw: _Raw) -> None:
@@ -232,11 +233,24 @@ def _unchanged(ctx: _Context, raw: _Raw, kind: str) -> FileResult | None:
     return None
 
 
+def _is_new(ctx: _Context, raw: _Raw) -> bool:
+    """Whether the warehouse has never seen this path or these bytes, nor a sheet row naming the path
+    (then nothing about the file needs looking up: no version, clash, link or stored rows)."""
+    if ctx.known is None:
+        ctx.known = ingest_sql.known_files(ctx.wh)
+    return ctx.known.is_new(raw.path, raw.sha256)
+
+
 def _begin_version(ctx: _Context, raw: _Raw, kind: str, lines_total: int, lines_damaged: int,
-                   experiment_id: str | None = None) -> tuple[str, int]:
-    """Inside a transaction: supersede the old version (if any) and record this one."""
-    outcome = "new_version" if ingest_sql.supersede(ctx.wh, raw.path) else "ingested"
-    version = ingest_sql.next_version(ctx.wh, raw.path)
+                   experiment_id: str | None = None, new: bool = False) -> tuple[str, int]:
+    """Inside a transaction: supersede the old version (if any) and record this one. A file that is not
+    `new` may change what the warehouse holds in ways `ctx.known` does not follow: it is loaded again."""
+    if new:
+        outcome, version = "ingested", 1
+    else:
+        ctx.known = None
+        outcome = "new_version" if ingest_sql.supersede(ctx.wh, raw.path) else "ingested"
+        version = ingest_sql.next_version(ctx.wh, raw.path)
     ingest_sql.insert_raw_file(ctx.wh, path=raw.path, sha256=raw.sha256, kind=kind, size=len(raw.data),
                                lines_total=lines_total, lines_damaged=lines_damaged, version=version,
                                experiment_id=experiment_id)
@@ -256,26 +270,31 @@ def _charge_log(ctx: _Context, raw: _Raw, parsed: ChargeLog | HopstudyError | No
 
 
 def _store_charger(ctx: _Context, raw: _Raw, log: ChargeLog) -> FileResult:
-    done = _unchanged(ctx, raw, "charger")
+    new = _is_new(ctx, raw)
+    done = None if new else _unchanged(ctx, raw, "charger")
     if done:
         return done
-    if ingest_sql.linked_experiments(ctx.wh, "charger", raw.path):
+    if not new and ingest_sql.linked_experiments(ctx.wh, "charger", raw.path):
         log.charge_for_experiment(raw.path)
     with ctx.wh.transaction():
-        outcome, version = _begin_version(ctx, raw, "charger", log.lines_total, log.lines_damaged)
+        outcome, version = _begin_version(ctx, raw, "charger", log.lines_total, log.lines_damaged, new=new)
         ingest_sql.insert_damaged(ctx.wh, raw.sha256, [d[0] for d in log.damaged], [d[1] for d in log.damaged],
-                                  [d[2] for d in log.damaged])
+                                  [d[2] for d in log.damaged], new=new)
         summary = log.summary()
         summary["flag_reason"] = _charge_flag(ctx, log)
-        ingest_sql.insert_charge(ctx.wh, raw.sha256, raw.path, summary)
-        ingest_sql.insert_charge_phases(ctx.wh, raw.sha256, log.phases_frame())
-        ingest_sql.insert_charger_records(ctx.wh, raw.sha256, log.records)
-        ingest_sql.relink_experiments(ctx.wh, "charger", raw.path, raw.sha256)
+        ingest_sql.insert_charge(ctx.wh, raw.sha256, raw.path, summary, new=new)
+        ingest_sql.insert_charge_phases(ctx.wh, raw.sha256, log.phases_frame(), new=new)
+        ingest_sql.insert_charger_records(ctx.wh, raw.sha256, log.records, new=new)
+        if not new:
+            ingest_sql.relink_experiments(ctx.wh, "charger", raw.path, raw.sha256)
+    if new:
+        ctx.known.add(raw.path, raw.sha256)
     return FileResult(raw.path, "charger", raw.sha256, outcome, version, log.lines_total, log.lines_damaged)
 
 
 def _charger(ctx: _Context, raw: _Raw, parsed: ChargeLog | HopstudyError | None = None) -> FileResult:
-    return _unchanged(ctx, raw, "charger") or _store_charger(ctx, raw, _charge_log(ctx, raw, parsed))
+    done = None if _is_new(ctx, raw) else _unchanged(ctx, raw, "charger")
+    return done or _store_charger(ctx, raw, _charge_log(ctx, raw, parsed))
 
 
 def _charge_flag(ctx: _Context, log: ChargeLog) -> str | None:
@@ -329,10 +348,11 @@ def _pot_clash(ctx: _Context, exp: str, path: str, sha256: str, *, stored_only: 
 def _pot(ctx: _Context, raw: _Raw, experiment_id: str | None = None,
          parsed: PotLog | HopstudyError | None = None) -> FileResult:
     wanted = experiment_id or ctx.experiment_id
-    clash = _pot_clash(ctx, wanted, raw.path, raw.sha256, stored_only=True) if wanted else None
+    new = _is_new(ctx, raw)
+    clash = _pot_clash(ctx, wanted, raw.path, raw.sha256, stored_only=True) if wanted and not new else None
     if clash:
         raise HopstudyError(f"{raw.path}: {clash}")
-    done = _unchanged(ctx, raw, "pot")
+    done = None if new else _unchanged(ctx, raw, "pot")
     if done:
         return done
     header = parse_header(raw.data, raw.path, wanted)
@@ -340,10 +360,10 @@ def _pot(ctx: _Context, raw: _Raw, experiment_id: str | None = None,
     if not exp:
         raise HopstudyError(f"{raw.path}:{header.header_lines}: no experiment id: give `# experiment:` in the"
                             " header or --experiment")
-    clash = _pot_clash(ctx, exp, raw.path, raw.sha256)
+    clash = None if new and exp not in ctx.known.pot_experiments else _pot_clash(ctx, exp, raw.path, raw.sha256)
     if clash:
         raise HopstudyError(f"{raw.path}: {clash}")
-    named_by = [e for e in ingest_sql.linked_experiments(ctx.wh, "pot", raw.path) if e != exp]
+    named_by = [] if new else [e for e in ingest_sql.linked_experiments(ctx.wh, "pot", raw.path) if e != exp]
     if named_by:
         raise HopstudyError(f"{raw.path}:{header.header_lines}: pot log of experiment {exp}, but the sheet names it"
                             f" for {', '.join(named_by)}")
@@ -351,14 +371,17 @@ def _pot(ctx: _Context, raw: _Raw, experiment_id: str | None = None,
         raise parsed
     pot = parsed if parsed is not None else read_pot_log(raw.data, raw.path, wanted)
     with ctx.wh.transaction():
-        outcome, version = _begin_version(ctx, raw, "pot", pot.lines_total, pot.lines_damaged, exp)
+        outcome, version = _begin_version(ctx, raw, "pot", pot.lines_total, pot.lines_damaged, exp, new=new)
         ingest_sql.insert_damaged(ctx.wh, raw.sha256, pot.damaged_line_no,
-                                  [REASONS[int(c)] for c in pot.damaged_reason], pot.damaged_excerpt)
-        if not ingest_sql.pot_stored(ctx.wh, raw.sha256):
+                                  [REASONS[int(c)] for c in pot.damaged_reason], pot.damaged_excerpt, new=new)
+        if new or not ingest_sql.pot_stored(ctx.wh, raw.sha256):
             ingest_sql.insert_pot_log(ctx.wh, raw.sha256, raw.path, pot)
         else:
             ingest_sql.make_pot_current(ctx.wh, raw.sha256)
-        ingest_sql.relink_experiments(ctx.wh, "pot", raw.path, raw.sha256)
+        if not new:
+            ingest_sql.relink_experiments(ctx.wh, "pot", raw.path, raw.sha256)
+    if new:
+        ctx.known.add(raw.path, raw.sha256, exp)
     return FileResult(raw.path, "pot", raw.sha256, outcome, version, pot.lines_total, pot.lines_damaged, exp)
 
 
@@ -713,7 +736,9 @@ def _raw_root(raw_root: str | Path | None) -> Path | None:
 
 
 def _store(ctx: _Context, raw: _Raw, kind: str, parsed=None) -> FileResult:
-    """Run the kind's handler; a warehouse or OS failure (disk full, ...) becomes one line naming the file."""
+    """Run the kind's handler; a warehouse or OS failure (disk full, ...) becomes one line naming the file.
+    Sheets and calibrations write rows `ctx.known` does not follow (experiment rows name logs): it is
+    loaded again after them."""
     try:
         return _HANDLERS[kind](ctx, raw) if parsed is None else _HANDLERS[kind](ctx, raw, parsed=parsed)
     except WarehouseWriteError as exc:
@@ -723,6 +748,9 @@ def _store(ctx: _Context, raw: _Raw, kind: str, parsed=None) -> FileResult:
         raise HopstudyError(f"{raw.path}: not stored: the warehouse {ctx.wh.path} failed: {reason}") from exc
     except OSError as exc:
         raise HopstudyError(f"{raw.path}: not stored: {userfiles.os_reason(exc)}") from exc
+    finally:
+        if kind in ("sheet", "passive"):
+            ctx.known = None
 
 
 def refit_passive_naming(wh: Warehouse, charger_sha256: str) -> list[str]:
@@ -781,8 +809,18 @@ def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: s
     ahead = (early and early.resume(logs, experiment_id, stored)) or ReadAhead(logs, experiment_id, stored)
     try:
         before = ingest_sql.experiments_snapshot(wh)  # while the first logs are read
+        group: list[tuple[Path, str]] = []
         for _, _, p, k in jobs:
+            if k in ReadAhead.KINDS:
+                group.append((p, k))
+                if len(group) == _GROUP_FILES:
+                    _ingest_group(ctx, group, ahead, attempt)
+                    group = []
+                continue
+            _ingest_group(ctx, group, ahead, attempt)
+            group = []
             attempt(p, lambda p=p, k=k: _ingest_one(ctx, p, k, ahead.take(k)))
+        _ingest_group(ctx, group, ahead, attempt)
     finally:
         ahead.close()
     if any(f.kind == "charger" and f.outcome == "new_version" for f in ctx.done.values()):
@@ -812,6 +850,33 @@ def _detect(p: Path, explicit: set[Path], warnings: list[str]) -> str | None:
             raise
         warnings.append(f"{p}: skipped (not a raw file hopstudy knows)")
         return None
+
+
+_GROUP_FILES = 8
+
+
+def _ingest_group(ctx: _Context, files: list[tuple[Path, str]], ahead: ReadAhead, attempt) -> None:
+    """Pot and charger logs (read ahead) stored in one transaction, so a study pays one commit per
+    group rather than per file. Any error rolls the whole group back, and its files are then ingested
+    one by one as usual: each is still stored whole or not at all, with its own error or refusal."""
+    if len(files) < 2:
+        for p, k in files:
+            attempt(p, lambda p=p, k=k: _ingest_one(ctx, p, k, ahead.take(k)))
+        return
+    done_before = dict(ctx.done)
+    taken: list[Future | None] = []
+    try:
+        with ctx.wh.transaction():
+            for p, k in files:
+                taken.append(ahead.take(k))
+                _ingest_one(ctx, p, k, taken[-1])
+    except (HopstudyError, DatabaseError, OSError):
+        ctx.done.clear()
+        ctx.done.update(done_before)
+        ctx.known = None
+        for i, (p, k) in enumerate(files):
+            got = taken[i] if i < len(taken) else ahead.take(k)
+            attempt(p, lambda p=p, k=k, got=got: _ingest_one(ctx, p, k, got))
 
 
 def _ingest_one(ctx: _Context, p: Path, kind: str, ahead: Future | None = None) -> None:

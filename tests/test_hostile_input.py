@@ -538,7 +538,7 @@ def test_disk_full_during_ingest_is_one_line_naming_the_file_and_nothing_is_writ
     db = tmp_path / "full.duckdb"
     shutil.copy(study["base"], db)
     log = tmp_path / "long.pot"
-    log.write_bytes(pot_bytes("D02-E07", rows=[(i, i) for i in range(120_000)]))
+    log.write_bytes(pot_bytes("D02-E07", rows=[(i, i) for i in range(400_000)]))  # its WAL alone outgrows the cap
     before = _counts_of(db)
     cap = os.path.getsize(db) + (64 << 10)
 

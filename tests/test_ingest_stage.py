@@ -317,3 +317,45 @@ def test_real_charge_log_far_from_storage_voltage_is_flagged_and_excluded_until_
     assert got["status"].tolist() == ["excluded_flagged_charge", "excluded_nonpositive_charge"]
     assert got["note"].iloc[0].startswith("charge flagged: charge ended at 16.763 V")
     assert got["note"].iloc[1].startswith("corrected charge -46.2") and pd.isna(got["charger_sha256"].iloc[1])
+
+
+def _folder_of_logs(folder: Path, n: int) -> list[Path]:
+    folder.mkdir()
+    logs = [folder / f"D01-E{i + 1:02d}.pot" for i in range(n)]
+    for i, log in enumerate(logs):
+        write_pot_log(log, log.stem, apex_com_m=parametric_apex_com_m(5, 1), seed=i, duration_s=45.0)
+    return logs
+
+
+def test_a_bad_log_among_a_group_of_logs_is_refused_alone_and_the_others_are_stored_whole(tmp_path):
+    """Logs stored a group per transaction: one the ingest refuses (its experiment already has another
+    pot log) rolls its group back, and the group's files are then stored one by one as before."""
+    logs = _folder_of_logs(tmp_path / "raw", 11)
+    clash = tmp_path / "elsewhere" / "D01-E03.pot"
+    clash.parent.mkdir()
+    write_pot_log(clash, "D01-E03", apex_com_m=parametric_apex_com_m(5, 1), seed=99, duration_s=45.0)
+    with Warehouse.open(tmp_path / "w.duckdb") as wh:
+        ingest_paths(wh, [clash])
+        rep = ingest_paths(wh, [tmp_path / "raw"], keep_going=True)
+        assert [r.path for r in rep.refused] == [str(logs[2].resolve())]
+        assert "already has pot log" in rep.refused[0].reasons[0]
+        stored = {str(p.resolve()) for i, p in enumerate(logs) if i != 2}
+        assert set(rep.ingested) == stored
+        per_log = dict(wh.con.execute("SELECT path, count(*) FROM pot_logs p JOIN pot_samples s"
+                                      " ON s.source_sha256 = p.source_sha256 GROUP BY 1").fetchall())
+        n_samples = dict(wh.con.execute("SELECT path, n_samples FROM pot_logs").fetchall())
+        assert per_log == n_samples and set(per_log) == stored | {str(clash.resolve())}
+        keys = [r[0] for r in wh.con.execute("SELECT pot_log_key FROM pot_log_keys ORDER BY 1").fetchall()]
+        assert keys == list(range(1, 12))
+
+
+def test_without_keep_going_the_logs_before_a_bad_one_in_its_group_stay_stored(tmp_path):
+    logs = _folder_of_logs(tmp_path / "raw", 5)
+    logs[3].write_bytes(logs[3].read_bytes().replace(b"# rate_hz: 1000", b"# rate_hz: fast"))
+    with Warehouse.open(tmp_path / "w.duckdb") as wh:
+        with pytest.raises(HopstudyError, match=r"D01-E04\.pot:\d+: header rate_hz"):
+            ingest_paths(wh, [tmp_path / "raw"])
+        assert sorted(r[0] for r in wh.con.execute("SELECT path FROM raw_files").fetchall()) == [
+            str(p.resolve()) for p in logs[:3]]
+        assert wh.con.execute("SELECT count(*) FROM pot_samples").fetchone()[0] == sum(
+            wh.con.execute("SELECT n_samples FROM pot_logs").fetchnumpy()["n_samples"])

@@ -27,11 +27,14 @@ def assert_same(a: stringpot.PotLog, b: stringpot.PotLog) -> None:
 
 
 def both(data: bytes) -> tuple[stringpot.PotLog, stringpot.PotLog, bool]:
-    """(auto, kernel, whether the numpy path took it)."""
+    """(the numpy path's log, else the kernels'; the kernels'; whether the numpy path took it). The numpy
+    path is called by name: `read_pot_log` skips it once the kernels are loaded, as they are here."""
     header = stringpot.parse_header(data)
     body = np.frombuffer(data, dtype=np.uint8)[header.body_offset:]
-    took = stringpot._clean_body(body, 4 if header.has_mode else 3, header.rate_hz / 1000.0) is not None
-    return stringpot.read_pot_log(data), stringpot._read_by_kernel(data, header, body), took
+    kernel = stringpot._read_by_kernel(data, header, body)
+    numpy_log = stringpot._read_clean(header, body)
+    assert_same(stringpot.read_pot_log(data), kernel)
+    return numpy_log or kernel, kernel, numpy_log is not None
 
 
 @settings(max_examples=150, deadline=None)

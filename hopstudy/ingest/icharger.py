@@ -302,7 +302,7 @@ class ChargeLog:
         return frame
 
 
-_PLAIN_INT = re.compile(rb"-?[0-9]+")  # int() would also take "1_000", " 12" or "+5"
+_PLAIN_INTS = re.compile(rb"-?[0-9]+(?:;-?[0-9]+)*")  # int() would also take "1_000", " 12" or "+5"
 
 PHASE_COLUMNS = ("run", "phase", "mode", "kind", "first_line", "last_line", "start_line", "n_records",
                  "start_time_s", "end_time_s", "first_count_mah", "start_mah", "end_mah", "integrated_mah",
@@ -437,11 +437,11 @@ def read_icharger(data: bytes, path: object = "<charger log>") -> ChargeLog:
             elif checksum(text[:cut + 1]) != expected:
                 reason = "checksum does not match"
             else:
-                parts = text[1:cut].split(b";")
-                if not all(_PLAIN_INT.fullmatch(v) for v in parts):
+                record = text[1:cut]
+                if not _PLAIN_INTS.fullmatch(record):
                     reason = "a field that is not a plain integer"
                 else:
-                    values = [int(v) for v in parts]
+                    values = [int(v) for v in record.split(b";")]
                     if len(values) < 3:
                         reason = f"{len(values) + 1} fields; a record needs channel, mode and time"
                     elif min(values) <= -INT32_LIMIT or max(values) >= INT32_LIMIT:

@@ -7,6 +7,7 @@ line with its line number and reason; time comes from the board's `t_ms`, never 
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -28,6 +29,7 @@ from hopstudy.ingest.fields import (
 from hopstudy.ingest.fields import experiment_id as checked_experiment_id
 
 MAGIC = "# hopstudy-stringpot"
+_KERNELS = "hopstudy.ingest.potscan_kernel"
 
 OK = 0
 NOT_ASCII = 1
@@ -208,12 +210,23 @@ def read_pot_log(data: bytes, path: object = "<pot log>", experiment_id: str | N
 
     A clean body (every line well formed, every sample consistent with the one before it: the common
     case) is read by numpy alone; anything else goes line by line through the compiled kernels, which
-    give the same result on a clean body and also say what is wrong with each damaged line."""
+    give the same result on a clean body and also say what is wrong with each damaged line. Once the
+    kernels are loaded (a damaged log was read in this process), every body goes to them: they read a
+    clean body in less than half the numpy path's time, and numba's start-up is already paid."""
     header = parse_header(data, path, experiment_id)
     buf = np.frombuffer(data, dtype=np.uint8)[header.body_offset:]
+    if _KERNELS not in sys.modules:
+        log = _read_clean(header, buf)
+        if log is not None:
+            return log
+    return _read_by_kernel(data, header, buf)
+
+
+def _read_clean(header: PotHeader, buf: np.ndarray) -> PotLog | None:
+    """A clean body by numpy (and Arrow's CSV reader) alone; None for any body that is not clean."""
     clean = _clean_body(buf, 4 if header.has_mode else 3, header.rate_hz / 1000.0)
     if clean is None:
-        return _read_by_kernel(data, header, buf)
+        return None
     seq, t_ms, counts, mode = clean
     n = seq.size
     ds = (seq[1:] - seq[:-1]) & 0xFFFF

@@ -7,6 +7,7 @@ never row by row. Callers wrap each file in `wh.transaction()` so a file lands w
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -44,6 +45,40 @@ def current_shas(wh: Warehouse) -> dict[str, str]:
     """Path -> SHA-256 of every file's current version (what an ingest need not parse again)."""
     return dict(wh.con.execute("SELECT path, arg_max(sha256, version) FROM raw_files WHERE status = 'current'"
                                " GROUP BY path").fetchall())
+
+
+@dataclass
+class KnownFiles:
+    """What the warehouse already holds of raw files, loaded once for an ingest: every path and SHA-256
+    in raw_files (any status) and pot_logs, the log paths experiment rows name, the experiments that
+    have a pot log. A file outside all of them has no version, clash, link or stored rows to look up."""
+
+    paths: set[str]
+    shas: set[str]
+    linked_paths: set[str]
+    pot_experiments: set[str]
+
+    def is_new(self, path: str, sha256: str) -> bool:
+        return path not in self.paths and path not in self.linked_paths and sha256 not in self.shas
+
+    def add(self, path: str, sha256: str, experiment_id: str | None = None) -> None:
+        """A file this ingest stored through the new-file path."""
+        self.paths.add(path)
+        self.shas.add(sha256)
+        if experiment_id is not None:
+            self.pot_experiments.add(experiment_id)
+
+
+def known_files(wh: Warehouse) -> KnownFiles:
+    def column(sql: str) -> set[str]:
+        return {r[0] for r in wh.con.execute(sql).fetchall() if r[0] is not None}
+
+    return KnownFiles(
+        paths=column("SELECT DISTINCT path FROM raw_files"),
+        shas=column("SELECT sha256 FROM raw_files UNION SELECT source_sha256 FROM pot_logs"),
+        linked_paths=column("SELECT charger_path FROM experiments_raw UNION SELECT pot_path FROM experiments_raw"),
+        pot_experiments=column("SELECT DISTINCT experiment_id FROM pot_logs"),
+    )
 
 
 def current_version(wh: Warehouse, path: str) -> tuple[str, int] | None:
@@ -208,11 +243,12 @@ def insert_raw_file(wh: Warehouse, *, path: str, sha256: str, kind: str, size: i
 
 
 def insert_damaged(wh: Warehouse, sha256: str, line_no: np.ndarray, reason: list[str] | np.ndarray,
-                   excerpt: list[str]) -> None:
-    """Damaged lines of one file; skipped when that file's lines are already recorded."""
+                   excerpt: list[str], new: bool = False) -> None:
+    """Damaged lines of one file; skipped when that file's lines are already recorded (never, for bytes
+    `new` to the warehouse)."""
     if len(line_no) == 0:
         return
-    if wh.con.execute("SELECT 1 FROM damaged_lines WHERE sha256 = ? LIMIT 1", [sha256]).fetchone():
+    if not new and wh.con.execute("SELECT 1 FROM damaged_lines WHERE sha256 = ? LIMIT 1", [sha256]).fetchone():
         return
     table = pa.table({
         "line_no": _arrow(np.asarray(line_no, dtype=np.int64)),
@@ -298,10 +334,10 @@ def current_pot_log(wh: Warehouse, path: str) -> dict | None:
     return None if row.empty else row.iloc[0].to_dict()
 
 
-def insert_charge(wh: Warehouse, sha256: str, path: str, charge: dict) -> None:
+def insert_charge(wh: Warehouse, sha256: str, path: str, charge: dict, new: bool = False) -> None:
     """One charger log's summary with its cross-check (its records go to `charger_records`, its phases to
     `charge_phases`)."""
-    if wh.con.execute("SELECT 1 FROM charges WHERE source_sha256 = ? AND path = ? AND status = 'current'",
+    if not new and wh.con.execute("SELECT 1 FROM charges WHERE source_sha256 = ? AND path = ? AND status = 'current'",
                       [sha256, path]).fetchone():
         return
     cols = ["format", "model", "channel", "cell_slots", "n_records", "n_runs", "n_charge_phases",
@@ -338,9 +374,9 @@ _PHASE_SCHEMA = pa.schema([
 ])
 
 
-def insert_charge_phases(wh: Warehouse, sha256: str, phases: pd.DataFrame) -> None:
+def insert_charge_phases(wh: Warehouse, sha256: str, phases: pd.DataFrame, new: bool = False) -> None:
     """The phases of one charger log (one INSERT); bytes already stored are made current again."""
-    if wh.con.execute("SELECT 1 FROM charge_phases WHERE source_sha256 = ? LIMIT 1", [sha256]).fetchone():
+    if not new and wh.con.execute("SELECT 1 FROM charge_phases WHERE source_sha256 = ? LIMIT 1", [sha256]).fetchone():
         wh.con.execute("UPDATE charge_phases SET status = 'current' WHERE source_sha256 = ? AND status <> 'current'",
                        [sha256])
         return
@@ -363,9 +399,9 @@ _CHARGER_RECORD_SCHEMA = pa.schema([
 ])
 
 
-def insert_charger_records(wh: Warehouse, sha256: str, records: pd.DataFrame) -> None:
+def insert_charger_records(wh: Warehouse, sha256: str, records: pd.DataFrame, new: bool = False) -> None:
     """Every good record of one charger log (Arrow, one INSERT); bytes already stored are made current again."""
-    if wh.con.execute("SELECT 1 FROM charger_records WHERE source_sha256 = ? LIMIT 1", [sha256]).fetchone():
+    if not new and wh.con.execute("SELECT 1 FROM charger_records WHERE source_sha256 = ? LIMIT 1", [sha256]).fetchone():
         wh.con.execute("UPDATE charger_records SET status = 'current' WHERE source_sha256 = ? AND status <> 'current'",
                        [sha256])
         return
