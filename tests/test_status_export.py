@@ -341,3 +341,27 @@ def test_sql_reads_the_warehouses_views_on_its_closed_connection(study_wh):
     res = run_cli("sql", "SELECT count(*) AS n FROM jumps; SELECT count(*) AS n FROM jumps", "--format", "csv",
                   "--warehouse", str(path))
     assert res.stdout.splitlines() == ["n", str(n_jumps)]
+
+
+def test_an_imported_warehouse_takes_new_files_and_decisions(study_wh, tmp_path):
+    """The copy is a working warehouse: its next raw file, review decision and passive fit get ids past
+    the imported ones instead of clashing with them."""
+    path, _, _ = study_wh
+    with Warehouse.open(path, read_only=True) as wh:
+        export_warehouse(wh, tmp_path / "export")
+        last = wh.con.execute("SELECT max(raw_file_id), (SELECT max(decision_id) FROM review_decisions),"
+                              " (SELECT max(fit_id) FROM passive_fits) FROM raw_files").fetchone()
+    copy = tmp_path / "copy.duckdb"
+    import_warehouse(copy, tmp_path / "export")
+    raw = tmp_path / "raw"
+    shutil.copytree(path.parent / "raw", raw)
+    passive = raw / "passive.csv"
+    passive.write_text(passive.read_text() + "\n")
+    with Warehouse.open(copy) as wh:
+        queue = decisions.review_queue(wh)
+        decisions.reject(wh, queue["jump_id"].iloc[1], "tester", "foot slipped")
+        ingest_paths(wh, [passive])
+        now = wh.con.execute("SELECT max(raw_file_id), (SELECT max(decision_id) FROM review_decisions),"
+                             " (SELECT max(fit_id) FROM passive_fits) FROM raw_files").fetchone()
+        ids = wh.con.execute("SELECT count(*), count(DISTINCT raw_file_id) FROM raw_files").fetchone()
+    assert now[0] > last[0] and now[1] > last[1] and now[2] > last[2] and ids[0] == ids[1]

@@ -296,6 +296,7 @@ def _import(src: Path, target: Path) -> TransferReport:
         with Warehouse.open(scratch / target.name) as wh, wh.transaction() as con:
             for table in schema_tables:
                 counts[table] = _load_table(con, table, src / tables[table]["file"], tables[table])
+            _advance_sequences(con)
         _move_into_place(scratch / target.name, target)
     except duckdb.Error as exc:  # the disk filling up under the new warehouse, ...
         raise HopstudyError(f"{target}: import stopped, nothing written ({first_line(exc)})") from exc
@@ -305,6 +306,22 @@ def _import(src: Path, target: Path) -> TransferReport:
             target.parent.rmdir()
     counts.pop("schema_migrations", None)
     return TransferReport(src, manifest["schema_version"], counts)
+
+
+_NEXTVAL = re.compile(r"^nextval\('([A-Za-z_][A-Za-z0-9_]*)'\)$")
+
+
+def _advance_sequences(con: duckdb.DuckDBPyConnection) -> None:
+    """Move each id sequence past the largest id imported into the column it numbers, so the copy's next
+    raw file, decision or fit gets a new id (a sequence itself is not part of an export)."""
+    defaults = con.execute("SELECT table_name, column_name, column_default FROM duckdb_columns()"
+                           " WHERE column_default LIKE 'nextval(%'").fetchall()
+    for table, column, default in defaults:
+        sequence = _NEXTVAL.match(default)
+        if sequence is None:
+            continue
+        top = con.execute(f"SELECT coalesce(max({_quote(column)}), 0) FROM {_quote(table)}").fetchone()[0]
+        con.execute(f"SELECT max(nextval({_sql_str(sequence.group(1))})) FROM range({int(top)})").fetchall()
 
 
 def _move_into_place(built: Path, target: Path) -> None:
