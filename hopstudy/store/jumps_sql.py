@@ -79,9 +79,14 @@ def pot_traces(wh: Warehouse, source_sha256s: list[str]) -> Iterator[tuple[str, 
         reader.close()
 
 
+def _one_log_or_all(source_sha256: str | None) -> tuple[str, list]:
+    """The WHERE clause and parameters of a per-log lookup: one log's rows, or every log's."""
+    return ("WHERE source_sha256 = ?", [source_sha256]) if source_sha256 is not None else ("", [])
+
+
 def pot_calibrations(wh: Warehouse, source_sha256: str | None = None) -> dict[str, tuple[float, float, float]]:
     """source_sha256 -> (zero_counts, counts_per_m, com_offset_m) from the pot-log headers (one log or all)."""
-    where, params = ("WHERE source_sha256 = ?", [source_sha256]) if source_sha256 is not None else ("", [])
+    where, params = _one_log_or_all(source_sha256)
     rows = wh.con.execute(
         "SELECT DISTINCT ON (source_sha256) source_sha256, zero_counts, counts_per_m, com_offset_m"
         f" FROM pot_logs {where}", params).fetchall()
@@ -90,14 +95,14 @@ def pot_calibrations(wh: Warehouse, source_sha256: str | None = None) -> dict[st
 
 def pot_log_keys(wh: Warehouse, source_sha256: str | None = None) -> dict[str, int]:
     """source_sha256 -> the small integer key its stored samples carry (one log or all)."""
-    where, params = ("WHERE source_sha256 = ?", [source_sha256]) if source_sha256 is not None else ("", [])
+    where, params = _one_log_or_all(source_sha256)
     return {sha: int(key) for sha, key in wh.con.execute(
         f"SELECT source_sha256, pot_log_key FROM pot_log_keys {where}", params).fetchall()}
 
 
 def segment_offsets(wh: Warehouse, source_sha256: str | None = None) -> dict[str, dict[int, float]]:
     """source_sha256 -> {segment: offset_s} (t_s = t_ms / 1000 + offset_s), one log or all."""
-    where, params = ("WHERE source_sha256 = ?", [source_sha256]) if source_sha256 is not None else ("", [])
+    where, params = _one_log_or_all(source_sha256)
     out: dict[str, dict[int, float]] = {}
     for sha, segment, offset in wh.con.execute(
             f"SELECT source_sha256, segment, offset_s FROM pot_segments {where}", params).fetchall():
@@ -142,20 +147,15 @@ def pot_gaps(wh: Warehouse, source_sha256s: list[str]) -> dict[str, dict[str, np
     """Dropped-packet gaps of each pot log named, in time order (empty arrays for a log without gaps);
     `damaged_lines` is 0 where the ingest does not say. One query for all."""
     damaged = "damaged_lines" if "damaged_lines" in wh.columns("pot_gaps") else "0"
-    found = wh.con.execute(
-        f"SELECT source_sha256, t_before_s, t_after_s, {damaged} AS damaged_lines FROM pot_gaps"
-        " ORDER BY source_sha256, t_before_s").fetchnumpy()
-    shas = np.asarray(found["source_sha256"], dtype=object)
-    columns = {k: np.asarray(found[k]) for k in ("t_before_s", "t_after_s", "damaged_lines")}
-    cuts = np.flatnonzero(shas[1:] != shas[:-1]) + 1 if shas.size else np.zeros(0, dtype=np.int64)
-    starts = np.concatenate(([0], cuts)).astype(np.int64) if shas.size else np.zeros(0, dtype=np.int64)
-    ends = np.concatenate((cuts, [shas.size])).astype(np.int64) if shas.size else np.zeros(0, dtype=np.int64)
-    spans = {shas[a]: (a, b) for a, b in zip(starts.tolist(), ends.tolist())}
-    out = {}
-    for sha in source_sha256s:
-        a, b = spans.get(sha, (0, 0))
-        out[sha] = {k: v[a:b] for k, v in columns.items()}
-    return out
+    found: dict[str, tuple[list, list, list]] = {sha: ([], [], []) for sha in source_sha256s}
+    for sha, *values in wh.con.execute(
+            f"SELECT source_sha256, t_before_s, t_after_s, {damaged} FROM pot_gaps ORDER BY source_sha256, t_before_s"
+    ).fetchall():
+        for column, value in zip(found.get(sha, ()), values):
+            column.append(value)
+    return {sha: {"t_before_s": np.array(before, dtype=np.float64), "t_after_s": np.array(after, dtype=np.float64),
+                  "damaged_lines": np.array(lines, dtype=np.int64)}
+            for sha, (before, after, lines) in found.items()}
 
 
 def experiment_protocol_ids(wh: Warehouse) -> dict[str, str]:
