@@ -96,10 +96,10 @@ def _stored_protocol(proto: dict | None) -> Protocol | None:
     return stored_protocol(json.loads(proto["content_json"]), f"stored protocol {proto.get('protocol_id', '')}".rstrip())
 
 
-def _protocol_section(wh, proto: dict | None, protocol: Protocol | None, plan: dict | None) -> dict:
+def _protocol_section(proto: dict | None, protocol: Protocol | None, conds: pd.DataFrame | None,
+                      plan: dict | None) -> dict:
     if proto is None or protocol is None:
         return {"present": False}
-    conds = report_sql.conditions(wh, proto["protocol_id"])
     table = build_table(
         "conditions", "Conditions", conds,
         [("code", "code", T), ("foot_radius_m", "foot radius", FOOT), ("extension_gain", "extension gain", T),
@@ -707,12 +707,9 @@ def _provenance(wh, raw: pd.DataFrame | None, plan: dict | None, proto: dict | N
             "warehouse": str(wh.path), "schema_version": wh.schema_version(), "analysis_at": last}
 
 
-def _design(wh, proto: dict | None, protocol: Protocol | None) -> Design | None:
+def _design(conds: pd.DataFrame | None, protocol: Protocol | None) -> Design | None:
     """The design of the stored protocol version (its conditions), with the bed's medium."""
-    if proto is None:
-        return None
-    conds = report_sql.conditions(wh, proto["protocol_id"])
-    if conds.empty:
+    if conds is None or conds.empty:
         return None
     return Design.from_conditions(conds, protocol.bed.medium if protocol is not None else "")
 
@@ -745,12 +742,13 @@ def collect(wh, now: datetime) -> dict:
     if proto is None:
         caveats.append("No protocol stored: run `hopstudy plan PROTOCOL ...` first.")
     stored_protocol = _stored_protocol(proto)
-    protocol = _protocol_section(wh, proto, stored_protocol, plan)
+    conds = None if proto is None else report_sql.conditions(wh, proto["protocol_id"])
+    protocol = _protocol_section(proto, stored_protocol, conds, plan)
     alpha = float(protocol.get("alpha", 0.05)) if protocol["present"] else 0.05
     energy = report_sql.energy_by_condition(wh, known)
     apex = report_sql.apex_by_condition(wh, known)
     predictions = _predictions_section(wh, known, energy, apex, tables, alpha)
-    design = _design(wh, proto, stored_protocol)
+    design = _design(conds, stored_protocol)
     verdicts = _verdicts(design, tables, stored_protocol, alpha, predictions)
     by_key = {v.key: v for v in verdicts}
     if not predictions["present"]:
