@@ -106,7 +106,7 @@ def _protocol_section(proto: dict | None, protocol: Protocol | None, conds: pd.D
          ("extension_stiffness_n_per_m", "k extension (N/m)", F2), ("controller", "controller", T),
          ("ad_gain", "AD gain", T), ("ad_coefficient_kg_per_s", "d_AD (kg/s)", F2)],
         caption="Every condition of the design with the stiffness and damping converted by the protocol's fits.")
-    battery, exp, factors, conv = protocol.battery, protocol.experiment, protocol.factors, protocol.conversions
+    battery, exp = protocol.battery, protocol.experiment
     return {
         "present": True,
         "protocol_id": proto["protocol_id"],
@@ -124,19 +124,13 @@ def _protocol_section(proto: dict | None, protocol: Protocol | None, conds: pd.D
         "factors_text": _factors_text(protocol, len(conds)),
         "ground_text": _ground_text(protocol),
         "margin_text": _margin_text(protocol),
-        "margin_mm": getattr(protocol.analysis, "height_margin_mm", None),
+        "margin_mm": protocol.analysis.height_margin_mm,
         "voltage_quote": str(QUOTES["voltage"]),
-        "feet": ", ".join(f"{float(f) * 1000:g} mm" for f in factors.foot_radius_m),
-        "ext_gains": ", ".join(f"{g:g}" for g in factors.extension_gains),
-        "ad_gains": ", ".join(f"{g:g}" for g in factors.ad_gains),
-        "stiffness_fit": f"k = {conv.stiffness.slope_n_per_m:g} g_k + {conv.stiffness.intercept_n_per_m:g} N/m",
-        "damping_fit": f"d = {conv.damping.slope_kg_per_s:g} g_d + {conv.damping.intercept_kg_per_s:g} kg/s",
         "alpha": protocol.analysis.alpha,
         "planned": list(protocol.analysis.planned),
         "min_per_condition": protocol.schedule.min_experiments_per_condition,
         "bed": protocol.bed,
         "robot": protocol.robot,
-        "n_conditions": len(conds),
         "conditions_table": table,
         "plan": plan,
     }
@@ -149,33 +143,26 @@ def _factors_text(protocol: Protocol, n_conditions: int) -> str:
     gains = ", ".join(f"{g:g} ({conv.stiffness(g):.0f} N/m)" for g in f.extension_gains)
     ads = ", ".join(f"{g:g} ({conv.damping(g):.0f} kg/s)" for g in f.ad_gains)
     controllers = len(f.ad_gains) + int(f.include_ce)
+    k, d = conv.stiffness, conv.damping
     return (f"{plural(len(f.foot_radius_m), 'foot radius', 'foot radii')} ({feet}) x "
-            f"{plural(len(f.extension_gains), 'extension gain')} ({gains}; {_fit(conv.stiffness, 'N/m')}) x "
+            f"{plural(len(f.extension_gains), 'extension gain')} ({gains}; "
+            f"{k.slope_n_per_m:g} x gain + {k.intercept_n_per_m:g} N/m) x "
             f"{plural(controllers, 'controller setting')} ({'CE and ' if f.include_ce else ''}AD gains {ads}; "
-            f"{_fit(conv.damping, 'kg/s')}; CE has no AD term) = {plural(n_conditions, 'condition')}.")
-
-
-def _fit(conversion, unit: str) -> str:
-    slope = getattr(conversion, "slope_n_per_m", None) or conversion.slope_kg_per_s
-    intercept = getattr(conversion, "intercept_n_per_m", None)
-    if intercept is None:
-        intercept = conversion.intercept_kg_per_s
-    return f"{slope:g} x gain + {intercept:g} {unit}"
+            f"{d.slope_kg_per_s:g} x gain + {d.intercept_kg_per_s:g} kg/s; CE has no AD term) = "
+            f"{plural(n_conditions, 'condition')}.")
 
 
 def _ground_text(protocol: Protocol) -> str:
     """The simulator's ground model for this bed: its scalings of the default ground, or the default."""
-    kg, bg = getattr(protocol.bed, "kg_scale", None), getattr(protocol.bed, "bg_scale", None)
-    if kg is None and bg is None:
+    bed = protocol.bed
+    if bed.kg_scale is None and bed.bg_scale is None:
         return "simulated with the simulator's default ground (k_g and d_g unscaled)"
-    return f"simulated with the ground's stiffness k_g x{kg if kg is not None else 1:g} and damping d_g x{bg if bg is not None else 1:g}"
+    kg, bg = bed.ground_scales
+    return f"simulated with the ground's stiffness k_g x{kg:g} and damping d_g x{bg:g}"
 
 
 def _margin_text(protocol: Protocol) -> str:
-    margin = getattr(protocol.analysis, "height_margin_mm", None)
-    if margin is None:
-        return "no non-inferiority margin for the apex height declared (height_margin_mm)"
-    return f"apex-height non-inferiority margin {margin:g} mm (height_margin_mm)"
+    return f"apex-height non-inferiority margin {protocol.analysis.height_margin_mm:g} mm (height_margin_mm)"
 
 
 def _plan_section(wh, plan: dict | None) -> dict:
@@ -724,7 +711,7 @@ def _verdicts(design: Design | None, tables: dict[str, pd.DataFrame | None], pro
               alpha: float, predictions: dict) -> list[Verdict]:
     if design is None:
         return []
-    margin = getattr(protocol.analysis, "height_margin_mm", None) if protocol is not None else None
+    margin = protocol.analysis.height_margin_mm if protocol is not None else None
     return all_verdicts(design, tables, margin, alpha, _simulator_inputs(predictions))
 
 
