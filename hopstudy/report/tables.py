@@ -162,5 +162,9 @@ def sort_design(df: pd.DataFrame | None) -> pd.DataFrame | None:
 
 
 def finite(v: Any) -> bool:
-    return not _is_missing(v) and math.isfinite(float(v))
+    """A number that is neither missing nor infinite (False for anything that is not a number)."""
+    try:
+        return not _is_missing(v) and math.isfinite(float(v))
+    except (TypeError, ValueError):
+        return False
 

@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 
 from hopstudy.report.paper import QUOTES, Quote
+from hopstudy.report.tables import finite
 
 Z95 = 1.959963984540054
 
@@ -117,13 +118,6 @@ class SimulatorInputs:
     mode: str | None = None
     calibrated: bool = False
     extra: dict[str, Any] = field(default_factory=dict)
-
-
-def finite(v: Any) -> bool:
-    try:
-        return v is not None and not pd.isna(v) and math.isfinite(float(v))
-    except (TypeError, ValueError):
-        return False
 
 
 def mm(foot_m: float) -> str:
