@@ -420,6 +420,12 @@ def _t_two_sided(t: float, df: float) -> float:
 PROCEDURES = ("f_test_then_t", "student", "welch")
 
 
+def _student_chosen(f_test_p: float, alpha: float, procedure: str) -> bool:
+    """Pooled variance (Student) rather than Welch's, by `procedure`: the paper's F-test at alpha, or the
+    protocol's fixed choice; one rule for every two-sample test of a comparison."""
+    return f_test_p >= alpha if procedure == "f_test_then_t" else procedure == "student"
+
+
 def compare_two(a: Any, b: Any, alpha: float = 0.05, procedure: str = "f_test_then_t") -> CompareResult:
     """Compare a with b as the paper does (section 3.1), with Welch's test and Hedges' g beside it.
     `procedure` picks the test reported as `test`/`statistic`/`pvalue`/`df`: the paper's F-test then
@@ -454,7 +460,7 @@ def compare_two(a: Any, b: Any, alpha: float = 0.05, procedure: str = "f_test_th
     t_w = diff / se_w
     df_w = (va + vb) ** 2 / (va**2 / (sa.n - 1) + vb**2 / (sb.n - 1))
     p_s, p_w = _t_two_sided(t_s, df_s), _t_two_sided(t_w, df_w)
-    student = ftest.pvalue >= alpha if procedure == "f_test_then_t" else procedure == "student"
+    student = _student_chosen(ftest.pvalue, alpha, procedure)
     t, p, df, se = (t_s, p_s, float(df_s), se_s) if student else (t_w, p_w, df_w, se_w)
     half = float(sps.t.ppf(1.0 - alpha / 2.0, df)) * se
     return CompareResult(test="student" if student else "welch", statistic=t, pvalue=p, df=df,
@@ -524,9 +530,7 @@ def noninferiority(a: Any, b: Any, margin: float, alpha: float = 0.05,
                       f"n_b={sb.n})")
     if sa.var == 0.0 and sb.var == 0.0:
         return result("no non-inferiority test possible: both groups have zero variance")
-    f_p = _f_test_core(sa, sb)[1]
-    pooled = f_p >= alpha if procedure == "f_test_then_t" else procedure == "student"
-    usevar = "pooled" if pooled else "unequal"
+    usevar = "pooled" if _student_chosen(_f_test_core(sa, sb)[1], alpha, procedure) else "unequal"
 
     from statsmodels.stats.weightstats import CompareMeans, DescrStatsW, ttest_ind, ttost_ind
 
