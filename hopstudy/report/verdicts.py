@@ -11,8 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -77,17 +76,6 @@ class Design:
         base = self.cell(foot_m, stiffness)
         return base if ad is None or not finite(ad) else f"{base}, d_AD {ad:.0f} kg/s"
 
-    def fixed_levels(self) -> str:
-        """The factors with a single level, as one phrase ('foot 38 mm', ...), empty when none."""
-        parts = []
-        if len(self.feet_m) == 1:
-            parts.append(f"foot {mm(self.feet_m[0])}")
-        if len(self.stiffnesses_n_per_m) == 1:
-            parts.append(f"extension stiffness {self.stiffnesses_n_per_m[0]:.0f} N/m")
-        if len(self.ad_coefficients_kg_per_s) == 1:
-            parts.append(f"AD coefficient {self.ad_coefficients_kg_per_s[0]:.0f} kg/s")
-        return ", ".join(parts)
-
 
 @dataclass(frozen=True)
 class Verdict:
@@ -117,7 +105,6 @@ class SimulatorInputs:
     cells: pd.DataFrame | None
     mode: str | None = None
     calibrated: bool = False
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 def mm(foot_m: float) -> str:
