@@ -37,6 +37,15 @@ SQL_TIMEOUT_S = 120.0
 SQL_MEMORY_LIMIT = "2GB"
 
 
+def _contract_view(name: str, doc: str) -> property:
+    """A contract view as a read-only attribute of `Study`, read afresh on each access."""
+
+    def read(study: Study) -> pd.DataFrame:
+        return study._contract(name)
+
+    return property(read, doc=doc)
+
+
 class Study:
     """A study warehouse, read-only. `experiments`, `jumps`, `conditions`, `predictions`, `raw_files` and
     `plan_slots` are the contract views as DataFrames (read afresh on each access); `table(name)` is an
@@ -82,35 +91,16 @@ class Study:
 
         return self._with(read)
 
-    @property
-    def experiments(self) -> pd.DataFrame:
-        """One row per experiment run of the current inputs, with its energy and status."""
-        return self._contract("experiments")
-
-    @property
-    def jumps(self) -> pd.DataFrame:
-        """One row per detected jump (`EXPERIMENT_ID/N`) with its events, apex and review decision."""
-        return self._contract("jumps")
-
-    @property
-    def conditions(self) -> pd.DataFrame:
-        """One row per condition of every stored protocol version, in study order."""
-        return self._contract("conditions")
-
-    @property
-    def predictions(self) -> pd.DataFrame:
-        """One row per simulated condition or sweep point."""
-        return self._contract("predictions")
-
-    @property
-    def raw_files(self) -> pd.DataFrame:
-        """One row per ingested version of a raw file, with its line and damage counts."""
-        return self._contract("raw_files")
-
-    @property
-    def plan_slots(self) -> pd.DataFrame:
-        """One row per planned experiment."""
-        return self._contract("plan_slots")
+    experiments = _contract_view(
+        "experiments", "One row per experiment run of the current inputs, with its energy and status.")
+    jumps = _contract_view(
+        "jumps", "One row per detected jump (`EXPERIMENT_ID/N`) with its events, apex and review decision.")
+    conditions = _contract_view(
+        "conditions", "One row per condition of every stored protocol version, in study order.")
+    predictions = _contract_view("predictions", "One row per simulated condition or sweep point.")
+    raw_files = _contract_view(
+        "raw_files", "One row per ingested version of a raw file, with its line and damage counts.")
+    plan_slots = _contract_view("plan_slots", "One row per planned experiment.")
 
     # ------------------------------------------------------------ analysis
 
