@@ -159,14 +159,18 @@ def _usable(path: Path, what: str) -> Path:
     return userfiles.resolved(path)
 
 
+def _stem(seed: int, study: str | None) -> str:
+    """The demo's name in its warehouse, run sheets and report: `study` names another protocol's demo."""
+    return f"demo-{seed}" if study is None else f"demo-{study}-{seed}"
+
+
 def _prepare(workdir: Path, warehouse: Path | None, seed: int, study: str | None = None) -> tuple[Path, Path]:
     """Clear the demo's previous output (its raw folder and its own warehouse) and return both paths;
     `study` names another protocol's demo (its own folder and warehouse)."""
     from hopstudy.pipeline import check_not_in_raw
 
     raw_dir = workdir / "raw" / "demo" / str(seed) if study is None else workdir / "raw" / "demo" / study / str(seed)
-    stem = f"demo-{seed}" if study is None else f"demo-{study}-{seed}"
-    wh_path = Path(warehouse) if warehouse is not None else workdir / "warehouse" / f"{stem}.duckdb"
+    wh_path = Path(warehouse) if warehouse is not None else workdir / "warehouse" / f"{_stem(seed, study)}.duckdb"
     if not wh_path.is_absolute():
         wh_path = workdir / wh_path
     _usable(wh_path, "warehouse")
@@ -385,9 +389,9 @@ def run_demo(workdir: str | Path = ".", warehouse: str | Path | None = None, see
         schedule = study.schedule.model_copy(update={"min_experiments_per_condition": shape.min_per_condition})
         study = study.model_copy(update={"schedule": schedule})
     protocol = study
-    raw_dir, wh_path = _prepare(work, Path(warehouse) if warehouse is not None else None, seed,
-                                None if paper else protocol.study.name)
-    stem = f"demo-{seed}" if paper else f"demo-{protocol.study.name}-{seed}"
+    study_name = None if paper else protocol.study.name
+    raw_dir, wh_path = _prepare(work, Path(warehouse) if warehouse is not None else None, seed, study_name)
+    stem = _stem(seed, study_name)
 
     with open_warehouse(wh_path, create=True) as wh:
         with steps.step("plan", f"Plan {shape.days} days x {shape.per_day} experiments (seed {seed})") as note:
