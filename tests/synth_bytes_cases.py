@@ -67,7 +67,8 @@ def write_charger_cases(out: Path) -> dict[str, str]:
                                crlf=crlf, finished_records=k)
         found[p.name] = f"{digest(p)} {end_v!r}"
     p = out / "lv.csv"
-    found[p.name] = f"{digest(p) if write_logview_csv(p, 812, seed=44) else ''} {write_logview_csv(p, 812, seed=44)!r}"
+    end_v = write_logview_csv(p, 812, seed=44)
+    found[p.name] = f"{digest(p)} {end_v!r}"
     p = out / "phases.txt"
     got = write_icharger_phases(p, [PhaseSpec(1, 300, 1.0), PhaseSpec(4, 60, 0.0), PhaseSpec(2, 200, 0.8, True),
                                     PhaseSpec(1, 250, 1.2, True)], seed=45)
