@@ -28,11 +28,7 @@ if TYPE_CHECKING:
 from hopstudy import userfiles
 from hopstudy.errors import HopstudyError, RowErrors, WarehouseWriteError
 from hopstudy.ingest import fields
-from hopstudy.ingest.ahead import ORDER as _ORDER
-from hopstudy.ingest.ahead import Raw as _Raw
-from hopstudy.ingest.ahead import ReadAhead, parse_charger
-from hopstudy.ingest.ahead import read_raw as _read
-from hopstudy.ingest.ahead import stamp as _stamp
+from hopstudy.ingest.ahead import ORDER, Raw, ReadAhead, parse_charger, read_raw, stamp
 from hopstudy.ingest.detect import check_kind, detect_kind
 from hopstudy.ingest.stringpot import REASONS, PotLog, parse_header, read_pot_log
 from hopstudy.store import ingest_sql
@@ -136,9 +132,9 @@ class _Context:
     known: ingest_sql.KnownFiles | None = None  # what the warehouse holds; None: load again before use
 
 
-def _remember(ctx: _Context, raw: _Raw) -> None:
+def _remember(ctx: _Context, raw: Raw) -> None:
     """Keep a file's hash for this ingest (a sheet names the pot logs read just before it)."""
-    if raw.stamp[0] >= 0 and raw.stamp == _stamp(Path(raw.path)):
+    if raw.stamp[0] >= 0 and raw.stamp == stamp(Path(raw.path)):
         ctx.read_shas[raw.path] = (raw.stamp, raw.sha256)
 
 
@@ -147,7 +143,7 @@ def _peek_pot(ctx: _Context, path: Path, experiment_id: str) -> tuple[str, str]:
     earlier in this ingest and unchanged since (same size and modification time) is not hashed again."""
     where = userfiles.resolved(path)
     known = ctx.read_shas.get(str(where))
-    if known is not None and known[0] == _stamp(where):
+    if known is not None and known[0] == stamp(where):
         head, sha256 = userfiles.read_head(path, 1 << 16), known[1]
     else:
         head, sha256 = userfiles.head_and_sha256(path, "pot", 1 << 16)
@@ -155,7 +151,7 @@ def _peek_pot(ctx: _Context, path: Path, experiment_id: str) -> tuple[str, str]:
     return str(where), sha256
 
 
-def _linked(ctx: _Context, raw: _Raw, row, column: str) -> Path:
+def _linked(ctx: _Context, raw: Raw, row, column: str) -> Path:
     """The file a sheet or calibration row names in `column` (charger_log, pot_log): relative to that
     file's folder, and, links followed, inside that folder's tree or the --raw-root folder; anything
     else is refused by name before it is read."""
@@ -225,7 +221,7 @@ def _slots(ctx: _Context) -> pd.DataFrame:
     return ctx.slots
 
 
-def _unchanged(ctx: _Context, raw: _Raw, kind: str) -> FileResult | None:
+def _unchanged(ctx: _Context, raw: Raw, kind: str) -> FileResult | None:
     cur = ingest_sql.current_version(ctx.wh, raw.path)
     if cur and cur[0] == raw.sha256:
         row = ingest_sql.current_line_counts(ctx.wh, raw.path)
@@ -233,7 +229,7 @@ def _unchanged(ctx: _Context, raw: _Raw, kind: str) -> FileResult | None:
     return None
 
 
-def _is_new(ctx: _Context, raw: _Raw) -> bool:
+def _is_new(ctx: _Context, raw: Raw) -> bool:
     """Whether the warehouse has never seen this path or these bytes, nor a sheet row naming the path
     (then nothing about the file needs looking up: no version, clash, link or stored rows)."""
     if ctx.known is None:
@@ -241,7 +237,7 @@ def _is_new(ctx: _Context, raw: _Raw) -> bool:
     return ctx.known.is_new(raw.path, raw.sha256)
 
 
-def _begin_version(ctx: _Context, raw: _Raw, kind: str, lines_total: int, lines_damaged: int,
+def _begin_version(ctx: _Context, raw: Raw, kind: str, lines_total: int, lines_damaged: int,
                    experiment_id: str | None = None, new: bool = False) -> tuple[str, int]:
     """Inside a transaction: supersede the old version (if any) and record this one. A file that is not
     `new` may change what the warehouse holds in ways `ctx.known` does not follow: it is loaded again."""
@@ -259,7 +255,7 @@ def _begin_version(ctx: _Context, raw: _Raw, kind: str, lines_total: int, lines_
 
 # -- charger logs -----------------------------------------------------------------------------
 
-def _charge_log(ctx: _Context, raw: _Raw, parsed: ChargeLog | HopstudyError | None = None) -> ChargeLog:
+def _charge_log(ctx: _Context, raw: Raw, parsed: ChargeLog | HopstudyError | None = None) -> ChargeLog:
     """The parsed charger log (parsed ahead, or earlier in this ingest by a calibration or a sheet that
     names it, or now)."""
     if isinstance(parsed, HopstudyError):
@@ -269,7 +265,7 @@ def _charge_log(ctx: _Context, raw: _Raw, parsed: ChargeLog | HopstudyError | No
     return log
 
 
-def _store_charger(ctx: _Context, raw: _Raw, log: ChargeLog) -> FileResult:
+def _store_charger(ctx: _Context, raw: Raw, log: ChargeLog) -> FileResult:
     new = _is_new(ctx, raw)
     done = None if new else _unchanged(ctx, raw, "charger")
     if done:
@@ -292,7 +288,7 @@ def _store_charger(ctx: _Context, raw: _Raw, log: ChargeLog) -> FileResult:
     return FileResult(raw.path, "charger", raw.sha256, outcome, version, log.lines_total, log.lines_damaged)
 
 
-def _charger(ctx: _Context, raw: _Raw, parsed: ChargeLog | HopstudyError | None = None) -> FileResult:
+def _charger(ctx: _Context, raw: Raw, parsed: ChargeLog | HopstudyError | None = None) -> FileResult:
     done = None if _is_new(ctx, raw) else _unchanged(ctx, raw, "charger")
     return done or _store_charger(ctx, raw, _charge_log(ctx, raw, parsed))
 
@@ -345,7 +341,7 @@ def _pot_clash(ctx: _Context, exp: str, path: str, sha256: str, *, stored_only: 
     return None
 
 
-def _pot(ctx: _Context, raw: _Raw, experiment_id: str | None = None,
+def _pot(ctx: _Context, raw: Raw, experiment_id: str | None = None,
          parsed: PotLog | HopstudyError | None = None) -> FileResult:
     wanted = experiment_id or ctx.experiment_id
     new = _is_new(ctx, raw)
@@ -387,7 +383,7 @@ def _pot(ctx: _Context, raw: _Raw, experiment_id: str | None = None,
 
 # -- passive-draw calibration -----------------------------------------------------------------
 
-def _excluded(ctx: _Context, raw: _Raw, line_no: int, log_raw: _Raw, log: ChargeLog) -> str | None:
+def _excluded(ctx: _Context, raw: Raw, line_no: int, log_raw: Raw, log: ChargeLog) -> str | None:
     """Why a calibration point is left out of the fit: its charge is flagged and not accepted."""
     flag = _charge_flag(ctx, log)
     if flag is None:
@@ -418,7 +414,7 @@ def _exclusion(flag: str | None, decision: str | None) -> str | None:
     return f"charge rejected: {flag}" if decision == "rejected" else f"charge flagged, pending review: {flag}"
 
 
-def _passive(ctx: _Context, raw: _Raw) -> FileResult:
+def _passive(ctx: _Context, raw: Raw) -> FileResult:
     done = _unchanged(ctx, raw, "passive")
     if done and not _links_changed(ctx, raw, "passive"):
         return done
@@ -426,13 +422,13 @@ def _passive(ctx: _Context, raw: _Raw) -> FileResult:
 
     points, lines_total = read_passive(raw.data, raw.path)
     protocol = _protocol(ctx)
-    logs: list[tuple[_Raw, ChargeLog]] = []
+    logs: list[tuple[Raw, ChargeLog]] = []
     points["charger_path"] = None
     points["charger_sha256"] = None
     points["excluded_reason"] = None
     for i, row in points.iterrows():
         if _given(row["charger_log"]):
-            log_raw = _read(_linked(ctx, raw, row, "charger_log"), "charger")
+            log_raw = read_raw(_linked(ctx, raw, row, "charger_log"), "charger")
             log = _charge_log(ctx, log_raw)
             charged = log.charge_for_experiment(log_raw.path)
             if _given(row["charged_mah"]) and abs(row["charged_mah"] - charged) > 1:
@@ -627,13 +623,13 @@ def _file_sha256(path: str) -> str | None:
         return None
 
 
-def _links_changed(ctx: _Context, raw: _Raw, kind: str = "sheet") -> bool:
+def _links_changed(ctx: _Context, raw: Raw, kind: str = "sheet") -> bool:
     """Whether any charger or pot log the current rows of this sheet (or passive calibration) name has
     other bytes on disk now."""
     return any(_file_sha256(path) != sha for path, sha in ingest_sql.linked_logs(ctx.wh, kind, raw.sha256))
 
 
-def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
+def _sheet(ctx: _Context, raw: Raw) -> FileResult:
     import pandas as pd
 
     from hopstudy.ingest.sheet import read_sheet
@@ -646,8 +642,8 @@ def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
     protocol = _protocol(ctx)
     slots = _slots(ctx)
     by_id = {r["experiment_id"]: r for _, r in slots.iterrows()} if not slots.empty else {}
-    parsed: dict[str, tuple[_Raw, ChargeLog]] = {}
-    chargers: dict[str, tuple[_Raw, ChargeLog]] = {}
+    parsed: dict[str, tuple[Raw, ChargeLog]] = {}
+    chargers: dict[str, tuple[Raw, ChargeLog]] = {}
     charger_lines: dict[str, int] = {}
     pots: list[tuple[str, str]] = []
     pot_of: dict[str, tuple[str, int]] = {}
@@ -665,7 +661,7 @@ def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
                        charger_sha256=None, pot_path=None, pot_sha256=None)
             rec.update(_plan_fields(row, by_id, conditions, where))
             if _given(row["charger_log"]):
-                log_raw = _read(_linked(ctx, raw, row, "charger_log"), "charger")
+                log_raw = read_raw(_linked(ctx, raw, row, "charger_log"), "charger")
                 if log_raw.path not in parsed:
                     parsed[log_raw.path] = (log_raw, _charge_log(ctx, log_raw))
                 charged = parsed[log_raw.path][1].charge_for_experiment(log_raw.path)
@@ -697,7 +693,7 @@ def _sheet(ctx: _Context, raw: _Raw) -> FileResult:
             ctx.done[log_raw.path] = _store_charger(ctx, log_raw, log)
     for pot_path, exp in pots:
         if pot_path not in ctx.done:
-            ctx.done[pot_path] = _pot(ctx, _read(Path(pot_path), "pot"), exp)
+            ctx.done[pot_path] = _pot(ctx, read_raw(Path(pot_path), "pot"), exp)
     frame = pd.DataFrame(out, columns=list(rows.columns) + ["plan_id", "day", "slot", "condition_id", "charger_path",
                                                             "charger_sha256", "pot_path", "pot_sha256", "run"])
     frame = frame.loc[:, ~frame.columns.duplicated()]
@@ -735,7 +731,7 @@ def _raw_root(raw_root: str | Path | None) -> Path | None:
     return userfiles.resolved(raw_root)
 
 
-def _store(ctx: _Context, raw: _Raw, kind: str, parsed=None) -> FileResult:
+def _store(ctx: _Context, raw: Raw, kind: str, parsed=None) -> FileResult:
     """Run the kind's handler; a warehouse or OS failure (disk full, ...) becomes one line naming the file.
     Sheets and calibrations write rows `ctx.known` does not follow (experiment rows name logs): it is
     loaded again after them."""
@@ -803,7 +799,7 @@ def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: s
     for p in expanded:
         found = kind if kind is not None else attempt(p, lambda p=p: _detect(p, explicit, ctx.warnings))
         if found is not None:
-            jobs.append((_ORDER[found], str(p), p, found))
+            jobs.append((ORDER[found], str(p), p, found))
     jobs.sort()
     logs, stored = [(p, k) for _, _, p, k in jobs], ingest_sql.current_shas(wh)
     ahead = (early and early.resume(logs, experiment_id, stored)) or ReadAhead(logs, experiment_id, stored)
@@ -880,7 +876,7 @@ def _ingest_group(ctx: _Context, files: list[tuple[Path, str]], ahead: ReadAhead
 
 
 def _ingest_one(ctx: _Context, p: Path, kind: str, ahead: Future | None = None) -> None:
-    raw, parsed = ahead.result() if ahead is not None else (_read(p, kind), None)
+    raw, parsed = ahead.result() if ahead is not None else (read_raw(p, kind), None)
     _remember(ctx, raw)
     if raw.path not in ctx.done:
         ctx.done[raw.path] = _store(ctx, raw, kind, parsed)
