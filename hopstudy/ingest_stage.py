@@ -138,13 +138,20 @@ def _remember(ctx: _Context, raw: Raw) -> None:
         ctx.read_shas[raw.path] = (raw.stamp, raw.sha256)
 
 
-def _peek_pot(ctx: _Context, path: Path, experiment_id: str) -> tuple[str, str]:
-    """Check a pot log's header against its sheet row and hash it, without keeping its bytes; a log read
-    earlier in this ingest and unchanged since (same size and modification time) is not hashed again."""
-    where = userfiles.resolved(path)
+def _sha256_read(ctx: _Context, where: Path) -> str | None:
+    """The hash of a file read earlier in this ingest and unchanged since (same size and modification
+    time), else None: such a file is not hashed again."""
     known = ctx.read_shas.get(str(where))
-    if known is not None and known[0] == stamp(where):
-        head, sha256 = userfiles.read_head(path, 1 << 16), known[1]
+    return known[1] if known is not None and known[0] == stamp(where) else None
+
+
+def _peek_pot(ctx: _Context, path: Path, experiment_id: str) -> tuple[str, str]:
+    """Check a pot log's header against its sheet row and hash it (unless read earlier in this ingest),
+    without keeping its bytes."""
+    where = userfiles.resolved(path)
+    sha256 = _sha256_read(ctx, where)
+    if sha256 is not None:
+        head = userfiles.read_head(path, 1 << 16)
     else:
         head, sha256 = userfiles.head_and_sha256(path, "pot", 1 << 16)
     parse_header(head, where, experiment_id)
@@ -625,8 +632,9 @@ def _file_sha256(path: str) -> str | None:
 
 def _links_changed(ctx: _Context, raw: Raw, kind: str = "sheet") -> bool:
     """Whether any charger or pot log the current rows of this sheet (or passive calibration) name has
-    other bytes on disk now."""
-    return any(_file_sha256(path) != sha for path, sha in ingest_sql.linked_logs(ctx.wh, kind, raw.sha256))
+    other bytes on disk now (a log read earlier in this ingest and unchanged since is not hashed again)."""
+    return any((_sha256_read(ctx, Path(path)) or _file_sha256(path)) != sha
+               for path, sha in ingest_sql.linked_logs(ctx.wh, kind, raw.sha256))
 
 
 def _sheet(ctx: _Context, raw: Raw) -> FileResult:
