@@ -205,6 +205,48 @@ def test_a_port_that_goes_away_ends_the_recording_with_the_file_intact(bench, tm
     assert re.search(r"D01-E01.log: [\d,]+ lines", stdout)
 
 
+def test_a_stop_keeps_the_bytes_already_at_the_port(bench, tmp_path):
+    """Lines that reached the port before Ctrl-C are in the file: the recorder is frozen (SIGSTOP) while
+    they arrive, so they wait in the kernel's buffer, then gets SIGINT and SIGCONT together."""
+    from hopstudy.record.replay import open_pty
+
+    data = body(make_log(tmp_path / "board.log", 2, 20.0).read_bytes())
+    first, rest = data[:data.index(b"\n", 40_000) + 1], data[data.index(b"\n", 40_000) + 1:]
+    rest = rest[:rest.index(b"\n", 3_000) + 1]
+    master, port = open_pty()
+    out = tmp_path / "D01-E01.log"
+    rec = record_pot(port, out, bench, "--no-stop-at-jumps")
+    try:
+        os.set_blocking(master, True)
+        deadline = time.monotonic() + 30
+        while _slave_closed(master):
+            assert time.monotonic() < deadline and rec.poll() is None, "the recorder never opened the port"
+            time.sleep(0.02)
+        os.write(master, first)
+        _wait_for_data(out, len(first))
+        while body(out.read_bytes()) != first:
+            assert time.monotonic() < deadline, "the first part never arrived"
+            time.sleep(0.02)
+        rec.send_signal(signal.SIGSTOP)
+        os.write(master, rest)
+        time.sleep(0.2)
+        rec.send_signal(signal.SIGINT)
+        rec.send_signal(signal.SIGCONT)
+        stdout, stderr = rec.communicate(timeout=30)
+    finally:
+        _stop(rec)
+        os.close(master)
+    assert rec.returncode == 0, stderr
+    assert "stopped by SIGINT" in stdout
+    assert body(out.read_bytes()) == first + rest
+
+
+def _slave_closed(master: int) -> bool:
+    poller = select.poll()
+    poller.register(master, select.POLLIN | select.POLLOUT)
+    return any(ev & select.POLLHUP for _, ev in poller.poll(0))
+
+
 def test_a_second_record_on_the_same_port_or_output_is_refused(bench, tmp_path):
     log = make_log(tmp_path / "board.log", 6, 60.0)
     out = tmp_path / "D01-E01.log"

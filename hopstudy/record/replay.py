@@ -4,8 +4,8 @@ practised (and tested) through the real serial path.
 A pot log is played as the board sends it: its body lines only (the laptop writes the header), each at its
 `t_ms` (the reader's `t_s` timeline, so a reboot does not stall the replay). A charger log is played whole,
 each record at its `time_ms`. The replay waits until a reader opens the port, and after the last byte
-until the reader has taken everything in; then it holds the port open until the reader closes it (or it is
-stopped), so the end of a replay is not a pulled cable.
+until the reader has taken everything in (nothing unread for 0.1 s); then it holds the port open until
+the reader closes it (or it is stopped), so the end of a replay is not a pulled cable.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 DRAIN_TIMEOUT_S = 30.0
+QUIET_S = 0.1
 
 
 @dataclass(frozen=True)
@@ -152,7 +153,14 @@ def play(plan: ReplayPlan, master: int, name: str, speed: float, *, hold: bool =
                     pass
         line = due
     deadline = clock() + DRAIN_TIMEOUT_S
-    while _reader_attached(master) and _unread(name) and clock() < deadline:
+    quiet_since = None
+    while _reader_attached(master) and clock() < deadline:
+        if _unread(name):
+            quiet_since = None
+        elif quiet_since is None:
+            quiet_since = clock()
+        elif clock() - quiet_since >= QUIET_S:
+            break
         time.sleep(0.01)
     say(f"replay done: {sent} bytes sent to {name}")
     while hold and _reader_attached(master) and not quit_.asked:

@@ -24,6 +24,7 @@ from hopstudy.errors import HopstudyError
 FSYNC_EVERY_S = 1.0
 READ_TIMEOUT_S = 0.05
 READ_MAX = 1 << 16
+DRAIN_MAX_S = 0.5
 
 
 class Stream(Protocol):
@@ -98,6 +99,27 @@ def _write_all(fd: int, data: bytes) -> None:
         view = view[os.write(fd, view):]
 
 
+def _drain(ser, stream: Stream, fd: int, start: float, clock: Callable[[], float]) -> int:
+    """On a stop, the bytes already at the port are kept: read until the line is quiet for one read
+    timeout (or `DRAIN_MAX_S` pass, for a board that keeps streaming). The bytes written."""
+    import serial
+
+    written = 0
+    until = clock() + DRAIN_MAX_S
+    while clock() < until:
+        try:
+            data = ser.read(max(1, min(ser.in_waiting, READ_MAX)))
+        except (serial.SerialException, OSError):
+            break
+        if not data:
+            break
+        out = stream.feed(data, clock() - start)
+        if out:
+            _write_all(fd, out)
+            written += len(out)
+    return written
+
+
 class _Stopper:
     """SIGINT and SIGTERM end the loop at the next read instead of killing the process mid-write."""
 
@@ -166,6 +188,7 @@ def record_stream(stream: Stream, port: str, baud: int, out_path: Path, *, max_s
                 if stopper.signal is not None:
                     name = signal.Signals(stopper.signal).name
                     reason, detail = "interrupted", f"stopped by {name}"
+                    written += _drain(ser, stream, fd, start, clock)
                     break
                 if now - start >= max_s:
                     break
