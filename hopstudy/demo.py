@@ -117,8 +117,22 @@ def find_protocol(workdir: Path, name: str | Path = PROTOCOL_NAME) -> Path:
                         f" shipped: {known})")
 
 
-def _is_paper(protocol_path: Path) -> bool:
-    return protocol_path.name == PROTOCOL_NAME
+def _is_paper(study) -> bool:
+    """Whether `study` is the paper's protocol by content (its version), whatever the file is called: an
+    edited copy named like the paper's gets a shape fitted to its own conditions."""
+    import hopstudy
+    from hopstudy.protocol import load_protocol
+
+    shipped = Path(hopstudy.__file__).resolve().parent / "data" / PROTOCOL_NAME
+    return study.sha256 == load_protocol(shipped).sha256
+
+
+def demo_shape(study, size: str) -> tuple[bool, DemoSize]:
+    """Whether `study` is the paper's protocol, and the demo's shape for it: the paper's fixed shape for
+    the paper's content, else one fitted to its conditions."""
+    if _is_paper(study):
+        return True, FULL if size == "full" else SMALL
+    return False, shape_for(study, size)
 
 
 def shape_for(protocol, size: str) -> DemoSize:
@@ -382,9 +396,8 @@ def run_demo(workdir: str | Path = ".", warehouse: str | Path | None = None, see
     work = _usable(Path(workdir), "folder")
     steps = _Steps(progress)
     protocol_path = find_protocol(work, protocol if protocol is not None else PROTOCOL_NAME)
-    paper = _is_paper(protocol_path)
     study = load_protocol(protocol_path)
-    shape = (FULL if size == "full" else SMALL) if paper else shape_for(study, size)
+    paper, shape = demo_shape(study, size)
     if shape.min_per_condition is not None:
         schedule = study.schedule.model_copy(update={"min_experiments_per_condition": shape.min_per_condition})
         study = study.model_copy(update={"schedule": schedule})

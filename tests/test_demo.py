@@ -81,3 +81,29 @@ def test_demo_never_overwrites_a_warehouse_it_did_not_make(tmp_path: Path):
     with pytest.raises(HopstudyError, match="was not made by this demo"):
         run_demo(tmp_path, warehouse=foreign, seed=3, size="small", progress=False)
     assert foreign.read_bytes() == before
+
+
+def test_the_papers_shape_goes_by_the_protocols_content_not_its_file_name(tmp_path):
+    """An edited copy in ./protocols named like the paper's protocol is planned for its own conditions; an
+    unchanged copy under another name (or reformatted) is still the paper's protocol."""
+    from conftest import PROTOCOL_PATH
+
+    from hopstudy.demo import FULL, SMALL, demo_shape, find_protocol, shape_for
+    from hopstudy.protocol import load_protocol
+
+    (tmp_path / "protocols").mkdir()
+    text = PROTOCOL_PATH.read_text()
+    edited = tmp_path / "protocols" / PROTOCOL_PATH.name
+    edited.write_text(text.replace("\njumps = 25\n", "\njumps = 10\n", 1))
+    found = find_protocol(tmp_path)
+    assert found == edited
+    study = load_protocol(found)
+    assert study.experiment.jumps == 10
+    paper, shape = demo_shape(study, "full")
+    assert not paper and shape == shape_for(study, "full") and shape != FULL
+    assert shape.pot_duration_s < FULL.pot_duration_s
+
+    copy = tmp_path / "my-study.toml"
+    copy.write_text("# our copy\n\n" + text)
+    assert demo_shape(load_protocol(copy), "full") == (True, FULL)
+    assert demo_shape(load_protocol(copy), "small") == (True, SMALL)
