@@ -36,6 +36,9 @@ READ_CSV = "import sys, pandas\nprint(len(pandas.read_csv(sys.argv[1], comment='
 NUMBA_FLOOR = ("import numpy as np\n"
                "from hopstudy.sim import kernel\n"
                "kernel.jump_batch(np.array([[0.038, 835.36, 0.0, 1.0, 1.0, -1.0, 1e-6, 1e-3]]), False)\n")
+COMPILED_FLOOR = ("import numpy as np\n"
+                  "from hopstudy.sim import compiled\n"
+                  "compiled.jump_batch(build=False)(np.array([[0.038, 835.36, 0.0, 1.0, 1.0, -1.0, 1e-6, 1e-3]]), False)\n")
 LOOP = ("import csv, sys, sim_oracle\n"
         "rows = list(csv.DictReader(open(sys.argv[1])))\n"
         "out = [sim_oracle.simulate(float(r['foot_radius_m']), float(r['extension_stiffness_n_per_m']),\n"
@@ -126,7 +129,7 @@ def main() -> None:
         log = tmp / "D01-E01.pot"
         truth = write_pot_log(log, "D01-E01", apex_com_m=parametric_apex_com_m(25, 1), seed=1, duration_s=700.0)
         grid = reference_grid(tmp)
-        run(hopstudy("sweep", str(grid), "--no-store"), tmp)  # compiled kernels cached before timing
+        run(hopstudy("sweep", str(grid), "--no-store"), tmp)  # compiled kernels (JIT cache, the compiled module) built before timing
         shutil.copy(empty, tmp / "warm.duckdb")
         run(hopstudy("ingest", str(log), "--warehouse", str(tmp / "warm.duckdb")), tmp)
 
@@ -166,18 +169,22 @@ def main() -> None:
 
 
 def sweep_floors(tmp: Path, grid: Path, n: int) -> None:
-    """Where a sweep process's time goes: processes that only start Python, import pandas, or import
-    numba and make the first call of a cached kernel (a 1 ms jump), and the 20 jumps in a warm process."""
+    """Where a sweep process's time goes: processes that only start Python, import pandas, import
+    numba and make the first call of a cached kernel (a 1 ms jump), or import numpy and make the first
+    call of the compiled kernel (hopstudy.sim.compiled, built by the warm-up sweep), and the 20 jumps in
+    a warm process."""
     from hopstudy.sim.sweep import read_grid, run_sweep
 
     t_python = best([sys.executable, "-c", "pass"], tmp, n)
     t_pandas = best([sys.executable, "-c", "import pandas"], tmp, n)
     t_numba = best([sys.executable, "-c", NUMBA_FLOOR], tmp, n)
+    t_compiled = best([sys.executable, "-c", COMPILED_FLOOR], tmp, n)
     table = read_grid(grid)
     run_sweep(table, progress=False)
     t_sim = min(_timed(lambda: run_sweep(table, progress=False)) for _ in range(n))
     print(f"{'  of which, as processes:':34s} python {t_python:.3f} s, import pandas {t_pandas:.3f} s, "
-          f"numba + first call of the cached kernel {t_numba:.3f} s; the 20 jumps warm {t_sim:.3f} s")
+          f"numba + first call of the cached kernel {t_numba:.3f} s, numpy + first call of the compiled "
+          f"kernel {t_compiled:.3f} s; the 20 jumps warm {t_sim:.3f} s")
 
 
 def _timed(fn) -> float:

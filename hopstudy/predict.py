@@ -8,13 +8,16 @@ reads the simulator's output from the warehouse and never runs it.
 
 from __future__ import annotations
 
+import threading
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
-import pandas as pd
+import numpy as np
 
 from hopstudy.errors import HopstudyError
+from hopstudy.sim import gridfile, layout
 from hopstudy.sim.model import SIMULATOR_VERSION, SimPoint, ground_power_grid, is_published, trajectory
 from hopstudy.sim.sweep import (
     DETAIL_COLUMNS,
@@ -24,13 +27,16 @@ from hopstudy.sim.sweep import (
     protocol_grid,
     read_grid,
     run_sweep,
+    simulate_inputs,
     validate_grid,
+    validate_rows,
 )
-from hopstudy.store import plan_sql, sim_sql
-from hopstudy.store.db import Warehouse
 
 if TYPE_CHECKING:
+    import pandas as pd  # a sweep of a plain grid file runs without pandas (hopstudy.sim.gridfile)
+
     from hopstudy.protocol import Protocol  # pydantic and its plugin scan, not needed by `hopstudy sweep`
+    from hopstudy.store.db import Warehouse  # DuckDB loads while a sweep's jumps run (start_sweep)
 
 NAMED_GRIDS = {"figure2": figure2_grid}
 # The example jumps are sampled every 0.2 ms: enough for the figures, a few thousand rows each.
@@ -39,14 +45,24 @@ TRAJECTORY_EVERY_S = 2e-4
 
 @dataclass(frozen=True)
 class SweepRun:
-    """What `sweep_file` did: the run id, the results (contract columns), where they went."""
+    """What `sweep_file` did: the run id, the results (contract columns: a frame, or the columns the
+    frame is made of when it is first asked for), where they went."""
 
     run_id: str
-    results: pd.DataFrame
+    contract: pd.DataFrame | Mapping[str, np.ndarray]
     out_path: Path | None
     n_points: int
     n_ok: int
     stored: bool
+
+    @property
+    def results(self) -> pd.DataFrame:
+        import pandas as pd
+
+        if isinstance(self.contract, pd.DataFrame):
+            return self.contract
+        return pd.DataFrame({name: list(values) if values.dtype == object else values
+                             for name, values in self.contract.items()})
 
 
 @dataclass(frozen=True)
@@ -61,7 +77,7 @@ class PredictionRun:
 def resolve_grid(grid: str | Path | pd.DataFrame) -> tuple[pd.DataFrame, str]:
     """A grid CSV path, the name of a built-in grid ('figure2') or a grid already in memory;
     returns (grid, sweep name)."""
-    if isinstance(grid, pd.DataFrame):
+    if not isinstance(grid, (str, Path)):
         return grid, str(grid.attrs.get("source", "grid"))
     path = Path(grid)
     if not path.exists() and str(grid) in NAMED_GRIDS:
@@ -71,30 +87,118 @@ def resolve_grid(grid: str | Path | pd.DataFrame) -> tuple[pd.DataFrame, str]:
 
 def store_results(wh: Warehouse, results: pd.DataFrame, run_id: str, sweep_name: str, mode: str) -> int:
     """Store simulated points (run_sweep output with detail, optionally with condition_id) as one run."""
+    from hopstudy.store import sim_sql
+
     inputs = validate_grid(results, source=f"predictions of {sweep_name}")
     return sim_sql.save_predictions(wh, results, inputs, run_id=run_id, sweep_name=sweep_name, mode=mode,
                                     simulator_version=SIMULATOR_VERSION)
 
 
-def sweep_file(wh: Warehouse | None, grid: str | Path | pd.DataFrame, out_path: str | Path | None = None,
-               mode: str = "paper", dask_address: str | None = None, progress: bool = True,
-               sweep_name: str | None = None) -> SweepRun:
-    """The `hopstudy sweep` stage: read a grid (file, built-in name or frame), simulate it, write the
-    results CSV (if `out_path`) and store them in the `predictions` table (if `wh`)."""
-    table, default_name = resolve_grid(grid)
+class _Running:
+    """fn(*args) on a thread of its own (the kernel releases the GIL): `result()` waits for it."""
+
+    def __init__(self, fn: Callable[..., Any], *args: Any):
+        self._value: Any = None
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, args=(fn, args), name="hopstudy-sweep", daemon=True)
+        self._thread.start()
+
+    def _run(self, fn: Callable[..., Any], args: tuple) -> None:
+        try:
+            self._value = fn(*args)
+        except BaseException as exc:  # noqa: BLE001 (handed to the caller of result())
+            self._error = exc
+
+    def result(self) -> Any:
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        return self._value
+
+
+class _Done:
+    def __init__(self, value: Any):
+        self._value = value
+
+    def result(self) -> Any:
+        return self._value
+
+
+@dataclass(frozen=True)
+class PendingSweep:
+    """A grid read and checked, its simulation under way (start_sweep); sweep_file stores and writes it."""
+
+    name: str
+    mode: str
+    plain: gridfile.PlainGrid | None
+    inputs: np.ndarray | None
+    running: _Running | _Done
+
+
+def start_sweep(grid: str | Path | pd.DataFrame, mode: str = "paper", dask_address: str | None = None,
+                progress: bool = True) -> PendingSweep:
+    """Read and check a grid (file, built-in name or frame) and start simulating it. A plain grid file
+    (hopstudy.sim.gridfile) is simulated without pandas, on a thread, so that the warehouse can open
+    meanwhile; any other grid, or a sweep on Dask, before this returns."""
+    plain = _plain_grid(grid)
+    if plain is None:
+        table, name = resolve_grid(grid)
+        is_published(mode)
+        results = run_sweep(table, mode=mode, dask_address=dask_address, progress=progress, detail=True)
+        return PendingSweep(name, mode, None, None, _Done(results))
     is_published(mode)
-    results = run_sweep(table, mode=mode, dask_address=dask_address, progress=progress, detail=True)
+    inputs = validate_rows(plain.columns, plain.records(), plain.source)
+    if dask_address:
+        running: _Running | _Done = _Done(simulate_inputs(inputs, mode, dask_address, progress, True))
+    else:
+        running = _Running(simulate_inputs, inputs, mode, None, progress, True)
+    return PendingSweep(Path(grid).stem, mode, plain, inputs, running)
+
+
+def sweep_file(wh: Warehouse | None, grid: str | Path | pd.DataFrame | PendingSweep,
+               out_path: str | Path | None = None, mode: str = "paper", dask_address: str | None = None,
+               progress: bool = True, sweep_name: str | None = None) -> SweepRun:
+    """The `hopstudy sweep` stage: read a grid (file, built-in name or frame), simulate it, write the
+    results CSV (if `out_path`) and store them in the `predictions` table (if `wh`). `grid` may be a
+    sweep start_sweep started (its mode and Dask address are then the start's): the command starts it
+    before it opens the warehouse. For a plain grid file the CSV has the bytes pandas' to_csv writes."""
+    from hopstudy.store import sim_sql
+
+    pending = grid if isinstance(grid, PendingSweep) else start_sweep(grid, mode, dask_address, progress)
+    results = pending.running.result()
+    if pending.plain is None:
+        contract: Any = results.drop(columns=list(DETAIL_COLUMNS))
+    else:
+        results = gridfile.results_columns(pending.plain, results)
+        contract = {name: values for name, values in results.items() if name not in DETAIL_COLUMNS}
     run_id = new_run_id("sweep")
-    if wh is not None:
-        store_results(wh, results, run_id, sweep_name or default_name, mode)
-    contract = results.drop(columns=list(DETAIL_COLUMNS))
+    name = sweep_name or pending.name
+    if wh is not None and pending.plain is None:
+        store_results(wh, results, run_id, name, pending.mode)
+    elif wh is not None:
+        inputs = dict(zip(layout.IN_FIELDS, pending.inputs.T, strict=True))
+        sim_sql.save_predictions(wh, results, inputs, run_id=run_id, sweep_name=name, mode=pending.mode,
+                                 simulator_version=SIMULATOR_VERSION)
     written = None
     if out_path is not None:
         written = Path(out_path)
         written.parent.mkdir(parents=True, exist_ok=True)
-        contract.to_csv(written, index=False)
-    return SweepRun(run_id=run_id, results=contract, out_path=written, n_points=len(contract),
+        if pending.plain is None:
+            contract.to_csv(written, index=False)
+        else:
+            gridfile.write_results_csv(written, contract)
+    return SweepRun(run_id=run_id, contract=contract, out_path=written, n_points=len(contract["status"]),
                     n_ok=int((contract["status"] == "ok").sum()), stored=wh is not None)
+
+
+def _plain_grid(grid) -> gridfile.PlainGrid | None:
+    """`grid` read by the csv module when it names a plain grid file (not a built-in grid's name)."""
+    if not isinstance(grid, (str, Path)):
+        return None
+    path = Path(grid)
+    if not path.exists() and str(grid) in NAMED_GRIDS:
+        return None
+    return gridfile.read_plain_grid(path)
 
 
 def predict_protocol(wh: Warehouse | None, protocol, mode: str = "paper", progress: bool = False,
@@ -119,6 +223,8 @@ def predict_protocol(wh: Warehouse | None, protocol, mode: str = "paper", progre
 def calibrate_run(wh: Warehouse, pred: pd.DataFrame) -> dict[float, float]:
     """Paper 2.3.1: store per-stiffness offsets making the run's simulated CE match the measured CE
     means; no measurements yet, no offsets (an empty dict)."""
+    from hopstudy.store import sim_sql
+
     measured = sim_sql.measured_ce_means(wh)
     if not measured:
         return {}
@@ -144,6 +250,8 @@ def store_example_jumps(wh: Warehouse, run_id: str, protocol: Protocol, mode: st
     """Simulate the example CE and AD jumps, and the ground's power function (paper Eq. 2) over the
     depths and foot speeds their stances reach, and store them under the prediction run `run_id`;
     returns the number of trajectory samples stored."""
+    from hopstudy.store import sim_sql
+
     ce_point, ad_point = example_points(protocol)
     kg, bg = protocol.bed.ground_scales
     ce = trajectory(ce_point, mode=mode, every_s=TRAJECTORY_EVERY_S)
@@ -162,6 +270,8 @@ def predict_study(wh: Warehouse, protocol: Protocol, source_path: str | Path | N
     """The `hopstudy predict` stage: simulate the protocol's conditions, store them with the example
     jumps the report draws, calibrate against the measured CE means (paper 2.3.1) when measurements
     exist, and optionally run the paper's Figure 2 sweep."""
+    from hopstudy.store import plan_sql
+
     plan_sql.save_protocol(wh, protocol, None if source_path is None else str(source_path))
     pred = predict_protocol(wh, protocol, mode=mode, progress=progress, dask_address=dask_address)
     run_id = str(pred["run_id"].iloc[0])
@@ -209,4 +319,5 @@ def trajectory_file(grid, row: int, out_path, mode: str = "paper") -> Path:
 
 
 __all__ = ["PredictionRun", "SweepRun", "calibrate_run", "example_points", "predict_protocol", "predict_study",
-           "resolve_grid", "store_example_jumps", "store_results", "sweep_file", "trajectory_file"]
+           "resolve_grid", "start_sweep", "store_example_jumps", "store_results", "sweep_file",
+           "trajectory_file"]

@@ -31,17 +31,18 @@ def sweep(
     Example: hopstudy sweep figure2 --out fig2.csv --dask tcp://10.0.0.5:8786
     Example: hopstudy sweep grid.csv --trajectory 1 --out jump1.csv
     """
-    from hopstudy.predict import sweep_file, trajectory_file
+    from hopstudy.predict import start_sweep, sweep_file, trajectory_file
 
     if trajectory is not None:
         path = trajectory_file(grid, trajectory, out_path, mode)
         out.print(f"trajectory of row {trajectory}: {path}")
         return
 
+    pending = start_sweep(grid, mode, dask)  # the jumps run while the warehouse opens
     if no_store:
-        res = sweep_file(None, grid, out_path, mode, dask)
+        res = sweep_file(None, pending, out_path)
     else:
-        res = with_warehouse(warehouse, lambda wh: sweep_file(wh, grid, out_path, mode, dask))
+        res = with_warehouse(warehouse, lambda wh: sweep_file(wh, pending, out_path))
     out.print(f"sweep {res.run_id}: {res.n_points} points, {res.n_ok} ok ({mode} mode)"
               + (f"; results: {res.out_path}" if res.out_path else "")
               + ("; stored in predictions" if res.stored else ""))

@@ -2,7 +2,9 @@
 
 Everything here works on plain floats so that numba compiles few signatures (one per entry point);
 `cache=True` keeps the compiled code between processes. The constants are module globals, frozen
-into the compiled code, so they live in this file (editing it invalidates numba's cache).
+into the compiled code, so they live in this file (editing it invalidates numba's cache) or in
+layout.py, whose hash this file records. hopstudy.sim.compiled compiles these same functions ahead of
+time for sweeps (jump_batch_serial with its own options), so a sweep need not start numba.
 """
 
 from __future__ import annotations
@@ -11,6 +13,23 @@ import math
 
 import numpy as np
 from numba import njit, prange
+
+from hopstudy.sim.layout import (  # noqa: F401 (the interface, re-exported)
+    DEFAULT_DT_S,
+    DEFAULT_T_MAX_S,
+    DEFAULT_V0_M_PER_S,
+    IN_FIELDS,
+    INVALID_POINT,
+    N_OUT,
+    N_REC,
+    NO_LIFTOFF,
+    NO_TOUCHDOWN,
+    OK,
+    OUT_FIELDS,
+    REC_FIELDS,
+    SINGULAR_LEG,
+    TICK_S,
+)
 
 # Ground (Aguilar and Goldman 2016, poppy seeds).
 THETA_RAD = 1.0472
@@ -46,30 +65,10 @@ K_COMPRESSION_N_PER_M = 250.0
 D_COMPRESSION_KG_PER_S = 0.5
 D_EXTENSION_KG_PER_S = 5.0
 SHORT_LEG_M = 0.105
-TICK_S = 0.001
+# The interface (rows, status codes, defaults, TICK_S) lives in layout.py, which a sweep reads without
+# numba; its SHA-256 is recorded here so that an edit of it is an edit of this file (numba's cache).
+LAYOUT_SHA256 = "7bad56f59b5abe78341e23eaaca6988e457e0376eaf870f92b514b14e9a79fde"
 
-DEFAULT_V0_M_PER_S = -1.0
-DEFAULT_DT_S = 1e-6
-DEFAULT_T_MAX_S = 0.9
-
-# Status codes of a jump (see model.STATUS_NAMES).
-OK = 0
-SINGULAR_LEG = 1
-NO_LIFTOFF = 2
-NO_TOUCHDOWN = 3
-INVALID_POINT = 4
-
-# Layout of one input row and one output row of the batch kernels.
-IN_FIELDS = ("foot_radius_m", "extension_stiffness_n_per_m", "ad_coefficient_kg_per_s",
-             "kg_scale", "bg_scale", "v0_m_per_s", "dt_s", "t_max_s")
-OUT_FIELDS = ("status", "joules", "heat_j", "mechanical_j", "ground_spring_j", "ground_dissipation_j",
-              "apex_m", "max_depth_m", "stance_s", "n_samples", "flight_start_s")
-N_OUT = len(OUT_FIELDS)
-
-# Columns of a recorded trajectory row.
-REC_FIELDS = ("t_s", "flight", "x_b_m", "x_f_m", "v_b_m_per_s", "v_f_m_per_s", "leg_force_n",
-              "ground_force_n", "ground_power_w", "extension", "k_n_per_m", "d_kg_per_s")
-N_REC = len(REC_FIELDS)
 # Samples whose motor energy is summed in one vector pass.
 ENERGY_BLOCK = 1024
 

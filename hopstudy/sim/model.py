@@ -11,23 +11,25 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from hopstudy import __version__
 from hopstudy.errors import HopstudyError
-from hopstudy.sim import kernel
+from hopstudy.sim import layout
+
+if TYPE_CHECKING:  # numba's kernel and pandas load when a jump is simulated here, not for a sweep's types
+    import pandas as pd
 
 SIMULATOR_VERSION = f"{__version__}+sim1"
 MODES = ("paper", "published")
 STATUS_NAMES = {
-    kernel.OK: "ok",
-    kernel.SINGULAR_LEG: "singular_leg",
-    kernel.NO_LIFTOFF: "no_liftoff",
-    kernel.NO_TOUCHDOWN: "no_touchdown",
-    kernel.INVALID_POINT: "invalid_point",
+    layout.OK: "ok",
+    layout.SINGULAR_LEG: "singular_leg",
+    layout.NO_LIFTOFF: "no_liftoff",
+    layout.NO_TOUCHDOWN: "no_touchdown",
+    layout.INVALID_POINT: "invalid_point",
 }
 
 
@@ -47,21 +49,21 @@ class SimPoint:
     ad_coefficient_kg_per_s: float = 0.0
     kg_scale: float = 1.0
     bg_scale: float = 1.0
-    v0_m_per_s: float = kernel.DEFAULT_V0_M_PER_S
-    dt_s: float = kernel.DEFAULT_DT_S
-    t_max_s: float = kernel.DEFAULT_T_MAX_S
+    v0_m_per_s: float = layout.DEFAULT_V0_M_PER_S
+    dt_s: float = layout.DEFAULT_DT_S
+    t_max_s: float = layout.DEFAULT_T_MAX_S
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> SimPoint:
         """Build from a dict or pandas row with grid column names (missing optional ones default)."""
         kwargs = {}
-        for name in kernel.IN_FIELDS:
+        for name in layout.IN_FIELDS:
             if name in values and values[name] is not None and not _is_nan(values[name]):
                 kwargs[name] = float(values[name])
         return cls(**kwargs)
 
     def as_row(self) -> np.ndarray:
-        return np.array([getattr(self, name) for name in kernel.IN_FIELDS], dtype=np.float64)
+        return np.array([getattr(self, name) for name in layout.IN_FIELDS], dtype=np.float64)
 
 
 def _is_nan(value: Any) -> bool:
@@ -93,7 +95,7 @@ class JumpResult:
 
 
 def result_from_row(out: np.ndarray) -> JumpResult:
-    """Turn one kernel output row (kernel.OUT_FIELDS) into a JumpResult."""
+    """Turn one kernel output row (layout.OUT_FIELDS) into a JumpResult."""
     status = STATUS_NAMES[int(out[0])]
     spring, diss = float(out[4]), float(out[5])
     return JumpResult(
@@ -113,6 +115,8 @@ def result_from_row(out: np.ndarray) -> JumpResult:
 
 def simulate_jump(point: SimPoint, mode: str = "paper") -> JumpResult:
     """Simulate one jump of `point` in `mode`."""
+    from hopstudy.sim import kernel
+
     out = kernel.jump_batch_serial(point.as_row()[None, :], is_published(mode))
     return result_from_row(out[0])
 
@@ -126,6 +130,10 @@ def trajectory(point: SimPoint | Mapping[str, Any], mode: str = "paper", every_s
     controller_mode ('compression'/'extension'), k_n_per_m, d_kg_per_s. The JumpResult's fields are
     in `df.attrs["jump"]`.
     """
+    import pandas as pd
+
+    from hopstudy.sim import kernel
+
     if not isinstance(point, SimPoint):
         point = SimPoint.from_mapping(point)
     published = is_published(mode)
@@ -155,6 +163,8 @@ def ground_power_grid(radius_m: float, depth_max_m: float, speed_max_m_per_s: fl
     with P[i, j] at depth x_f[i] and velocity v_f[j] (paper Figure 1)."""
     depths = np.linspace(0.0, depth_max_m, n)
     velocities = np.linspace(-speed_max_m_per_s, 0.25 * speed_max_m_per_s, n)
+    from hopstudy.sim import kernel
+
     f_k = np.empty(n)
     d_g = np.empty(n)
     for i, z in enumerate(depths):

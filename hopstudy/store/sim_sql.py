@@ -5,11 +5,14 @@ knows the tables, not the simulator."""
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from hopstudy.errors import HopstudyError
+
+if TYPE_CHECKING:  # a sweep stores its predictions without pandas
+    import pandas as pd
 
 _RESULT_COLUMNS = ("joules", "heat_j", "mechanical_j", "ground_j", "ground_spring_j", "ground_dissipation_j",
                    "apex_m", "max_depth_m", "stance_s", "n_samples")
@@ -18,49 +21,74 @@ _COLUMNS = ("run_id", "point_index", "sweep_name", "condition_id", "mode", "cont
             "dt_s", *_RESULT_COLUMNS, "status", "simulator_version")
 
 
-def _frame(df: pd.DataFrame, inputs: pd.DataFrame, run_id: str, sweep_name: str, mode: str,
-           simulator_version: str) -> pd.DataFrame:
-    ad = inputs["ad_coefficient_kg_per_s"].to_numpy()
-    ok = (df["status"] == "ok").to_numpy()
-    frame = pd.DataFrame({
-        "run_id": run_id,
-        "point_index": np.arange(len(df), dtype=np.int32),
-        "sweep_name": sweep_name,
-        "condition_id": df["condition_id"].astype(object).where(df["condition_id"].notna(), None).to_numpy()
-        if "condition_id" in df.columns else None,
-        "mode": mode,
-        "controller": np.where(ad > 0, "AD", "CE"),
-        "foot_radius_m": inputs["foot_radius_m"].to_numpy(),
-        "extension_stiffness_n_per_m": inputs["extension_stiffness_n_per_m"].to_numpy(),
+def _names(table) -> list[str]:
+    return list(table.columns) if hasattr(table, "columns") else list(table)
+
+
+def _frame(df, inputs, run_id: str, sweep_name: str, mode: str, simulator_version: str) -> dict[str, np.ndarray]:
+    """The rows to insert, as columns (numpy arrays: DuckDB scans them, NaN as NULL, without pandas)."""
+    n = len(df["status"])
+    names = _names(df)
+    ad = np.asarray(inputs["ad_coefficient_kg_per_s"], dtype=float)
+    status = np.array([str(s) for s in df["status"]], dtype=object)
+    ok = status == "ok"
+    if "condition_id" in names:
+        condition = np.array([None if _missing(v) else v for v in df["condition_id"]], dtype=object)
+    else:
+        condition = np.full(n, None, dtype=object)
+    frame = {
+        "run_id": np.full(n, run_id, dtype=object),
+        "point_index": np.arange(n, dtype=np.int32),
+        "sweep_name": np.full(n, sweep_name, dtype=object),
+        "condition_id": condition,
+        "mode": np.full(n, mode, dtype=object),
+        "controller": np.where(ad > 0, "AD", "CE").astype(object),
+        "foot_radius_m": np.asarray(inputs["foot_radius_m"], dtype=float),
+        "extension_stiffness_n_per_m": np.asarray(inputs["extension_stiffness_n_per_m"], dtype=float),
         "ad_coefficient_kg_per_s": np.where(ad > 0, ad, np.nan),
-        "kg_scale": inputs["kg_scale"].to_numpy(),
-        "bg_scale": inputs["bg_scale"].to_numpy(),
-        "v0_m_per_s": inputs["v0_m_per_s"].to_numpy(),
-        "dt_s": inputs["dt_s"].to_numpy(),
-    })
+        "kg_scale": np.asarray(inputs["kg_scale"], dtype=float),
+        "bg_scale": np.asarray(inputs["bg_scale"], dtype=float),
+        "v0_m_per_s": np.asarray(inputs["v0_m_per_s"], dtype=float),
+        "dt_s": np.asarray(inputs["dt_s"], dtype=float),
+    }
     for column in _RESULT_COLUMNS:
-        if column in df.columns:
-            values = pd.to_numeric(df[column], errors="coerce").to_numpy(dtype=float)
-        elif column == "ground_j" and {"ground_spring_j", "ground_dissipation_j"} <= set(df.columns):
-            values = (df["ground_spring_j"] + df["ground_dissipation_j"]).to_numpy(dtype=float)
+        if column in names:
+            values = _numbers(df[column])
+        elif column == "ground_j" and {"ground_spring_j", "ground_dissipation_j"} <= set(names):
+            values = _numbers(df["ground_spring_j"]) + _numbers(df["ground_dissipation_j"])
         else:
-            values = np.full(len(df), np.nan)
+            values = np.full(n, np.nan)
         if column not in ("max_depth_m", "n_samples"):
             values = np.where(ok, values, np.nan)
         frame[column] = values
-    frame["status"] = df["status"].astype(str).to_numpy()
-    frame["simulator_version"] = simulator_version
+    frame["status"] = status
+    frame["simulator_version"] = np.full(n, simulator_version, dtype=object)
     return frame
 
 
-def save_predictions(wh, df: pd.DataFrame, inputs: pd.DataFrame, *, run_id: str, sweep_name: str, mode: str,
-                     simulator_version: str) -> int:
-    """Store a run's results (run_sweep output, optionally with condition_id) under `run_id`, with the
-    simulator inputs of each row as validated floats (`inputs`, defaults filled); returns rows."""
+def _missing(value) -> bool:
+    return value is None or (isinstance(value, float) and math.isnan(value)) or repr(value) == "<NA>"
+
+
+def _numbers(values) -> np.ndarray:
+    """A result column as floats; anything that is not a number becomes NaN (NULL)."""
+    try:
+        return np.asarray(values, dtype=float)
+    except (TypeError, ValueError):
+        import pandas as pd
+
+        return pd.to_numeric(pd.Series(list(values)), errors="coerce").to_numpy(dtype=float)
+
+
+def save_predictions(wh, df, inputs, *, run_id: str, sweep_name: str, mode: str, simulator_version: str) -> int:
+    """Store a run's results (run_sweep output, optionally with condition_id: a frame, or a mapping of
+    column names to arrays) under `run_id`, with the simulator inputs of each row as validated floats
+    (`inputs`, defaults filled, a frame or a mapping by IN_FIELDS name); returns rows."""
     if mode not in ("paper", "published"):
         raise HopstudyError(f"mode {mode!r}: choose 'paper' or 'published'")
-    if len(inputs) != len(df):
-        raise HopstudyError(f"predictions of {sweep_name}: {len(inputs)} inputs for {len(df)} results")
+    n_inputs, n_results = len(inputs["dt_s"]), len(df["status"])
+    if n_inputs != n_results:
+        raise HopstudyError(f"predictions of {sweep_name}: {n_inputs} inputs for {n_results} results")
     frame = _frame(df, inputs, run_id, sweep_name, mode, simulator_version)
     columns = ", ".join(_COLUMNS)
     with wh.transaction() as con:
@@ -70,7 +98,7 @@ def save_predictions(wh, df: pd.DataFrame, inputs: pd.DataFrame, *, run_id: str,
         with wh.registered("_hopstudy_predictions", frame):
             con.execute(f"INSERT INTO predictions ({columns}) "
                         f"SELECT {columns} FROM _hopstudy_predictions ORDER BY point_index")
-    return len(frame)
+    return len(frame["status"])
 
 
 def load_predictions(wh, run_id: str | None = None, sweep_name: str | None = None, mode: str | None = None,
@@ -138,6 +166,8 @@ def save_example_jumps(wh, run_id: str, mode: str, simulator_version: str, every
     """Store the example jumps of prediction run `run_id`: `jumps` holds (controller, point, trajectory
     frame with the jump's results in attrs["jump"]); `ground` is (x_f, v_f, power[i, j]) of the ground's
     power function. One transaction; returns the number of samples stored."""
+    import pandas as pd
+
     jump_rows, samples = [], []
     for controller, point, traj in jumps:
         result = traj.attrs["jump"]
