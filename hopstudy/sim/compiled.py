@@ -8,13 +8,13 @@ error_model "numpy", the GIL released; for this CPU, as the JIT kernel is), and 
 import that module directly. The results are the JIT kernel's bit for bit (tests/test_sim_compiled.py).
 
 The module lives in a per-user cache folder ($HOPSTUDY_KERNEL_CACHE, else $NUMBA_CACHE_DIR/hopstudy,
-else $XDG_CACHE_HOME/hopstudy or ~/.cache/hopstudy) under a name keyed by the SHA-256 of kernel.py
-and layout.py, numba's version file, numpy's version, the interpreter's extension suffix and the CPU's
-model and features: an edited kernel, another numba, numpy or Python, or another CPU under a shared
-home folder builds a new one. It is written to a temporary name
-and renamed into place. When it is missing and cannot be built (no C compiler, say; the reason is
-kept in NAME.failed and not tried again for that key), cannot be loaded, or HOPSTUDY_KERNEL=jit is
-set, the sweep runs numba's JIT kernel; either way the log says which kernel ran and why.
+else $XDG_CACHE_HOME/hopstudy or ~/.cache/hopstudy) under a name keyed by the SHA-256 of kernel.py,
+layout.py and this file, numba's version file, numpy's version, the interpreter's extension suffix
+and the CPU's model and features: an edited kernel, another numba, numpy or Python, or another CPU
+under a shared home folder builds a new one. It is written under a temporary name and renamed into
+place. When it is missing and cannot be built (no C compiler, say; the reason is kept in NAME.failed
+and not tried again for that key), cannot be loaded, or HOPSTUDY_KERNEL=jit is set, the sweep runs
+numba's JIT kernel; either way the log says which kernel ran and why.
 """
 
 from __future__ import annotations
@@ -34,7 +34,8 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 HERE = Path(__file__).resolve().parent
-SOURCES = (HERE / "kernel.py", HERE / "layout.py")
+# What the compiled module is made of: the kernel, its interface, and how it is built (this file).
+SOURCES = (HERE / "kernel.py", HERE / "layout.py", Path(__file__).resolve())
 EXPORTED = "jump_batch_serial"
 SIGNATURE = "f8[:,::1](f8[:,::1], b1)"
 BUILD_TIMEOUT_S = 600.0
@@ -117,6 +118,7 @@ def jump_batch(build: bool = True) -> BatchFn | None:
     if path.is_file():
         try:
             fn = _load(path, name)
+            log.info("the sweep runs the compiled kernel %s", path)
         except (ImportError, OSError, AttributeError) as exc:
             log.warning("compiled kernel %s does not load (%s); the sweep runs numba's JIT kernel", path, exc)
     else:
