@@ -23,6 +23,7 @@ import jinja2
 from hopstudy.errors import HopstudyError
 from hopstudy.report.content import FIGURE_NAMES, collect
 from hopstudy.report.figures import png_images
+from hopstudy.report.tables import pdf_column_widths
 
 FORMATS = ("html", "pdf")
 
@@ -60,7 +61,8 @@ def render_html(ctx: dict, for_pdf: bool = False) -> str:
     rows, stays in the HTML and the warehouse, where the PDF names it); give it the figures as images
     (`figures.png_images`) in `ctx["figures"]`."""
     css = resources.files("hopstudy.report").joinpath("templates", "report.css").read_text(encoding="utf-8")
-    return _environment().get_template("report.html.j2").render(css=css, for_pdf=for_pdf, **ctx)
+    return _environment().get_template("report.html.j2").render(css=css, for_pdf=for_pdf, pdf_widths=pdf_column_widths,
+                                                                **ctx)
 
 
 def parse_formats(formats: Sequence[str] | str) -> tuple[str, ...]:

@@ -51,16 +51,28 @@ _RC = {
 _KEPT: ContextVar[dict[str, Figure] | None] = ContextVar("kept_figures", default=None)
 _IMAGES: ContextVar[tuple[dict[str, str], bool] | None] = ContextVar("png_images", default=None)
 PNG_DPI = 150
+PAD_IN = 0.04
+MARGIN_IN = 1.5
 
 
 class ReportFigure(Figure):
     """A figure of the report. Made without pyplot, it has no backend to show it in Jupyter until one is
-    chosen (`%matplotlib inline`), so it shows itself as PNG, cropped as the report crops it."""
+    chosen (`%matplotlib inline`), so it shows itself as PNG, cropped as the report crops it. While
+    `_measure` is set, each draw also notes the tight box of what it drew and the renderer that drew it:
+    the report crops one drawing to that box instead of drawing twice (`bbox_inches="tight"`)."""
+
+    _measure = False
+    _drawn: tuple | None = None
+
+    def draw(self, renderer):
+        super().draw(renderer)
+        if self._measure:
+            self._drawn = (self.get_tightbbox(renderer), renderer)
 
     def _repr_png_(self) -> bytes:
         buf = io.BytesIO()
         with matplotlib.rc_context(_RC):
-            self.savefig(buf, format="png", dpi=120, bbox_inches="tight", pad_inches=0.04)
+            self.savefig(buf, format="png", dpi=120, bbox_inches="tight", pad_inches=PAD_IN)
         return buf.getvalue()
 
 
@@ -90,16 +102,62 @@ def png_images(keep_svg: bool = True) -> Iterator[dict[str, str]]:
         _IMAGES.reset(token)
 
 
+def _draw_once(fig: Figure, fmt: str, rc: dict, **kw):
+    """Draw `fig` once in `fmt` on a canvas wider than the figure by a margin on every side and return
+    (output, the figure's tight box on that canvas padded by `PAD_IN` in inches, the canvas height in
+    inches, renderer): the crop `bbox_inches="tight"` makes, from one drawing instead of two. Drawn again
+    with a wider margin in the rare case that what was drawn reaches past `MARGIN_IN`."""
+    margin_in = MARGIN_IN
+    for _ in range(2):
+        buf = io.BytesIO() if fmt != "svg" else io.StringIO()
+        fig._measure = True
+        try:
+            with matplotlib.rc_context(rc):
+                fig.savefig(buf, format=fmt, bbox_inches=fig.bbox_inches.padded(margin_in), **kw)
+            tight, renderer = fig._drawn
+        finally:
+            fig._measure, fig._drawn = False, None
+        tight = tight.padded(PAD_IN)
+        width_in, height_in = fig.bbox_inches.width + 2 * margin_in, fig.bbox_inches.height + 2 * margin_in
+        beyond = max(-tight.x0, -tight.y0, tight.x1 - width_in, tight.y1 - height_in)
+        if beyond <= 0:
+            break
+        margin_in += beyond + 0.1
+    return buf.getvalue(), tight, height_in, renderer
+
+
 def _png_img(fig: Figure, name: str) -> str:
-    buf = io.BytesIO()
-    with matplotlib.rc_context(_RC):
-        fig.savefig(buf, format="png", dpi=PNG_DPI, bbox_inches="tight", pad_inches=0.04, metadata={"Software": None})
-    data = base64.b64encode(buf.getvalue()).decode("ascii")
+    """The figure as an `<img>` with a PNG data: URI, opaque RGB (the figure's face is white) and lightly
+    compressed: WeasyPrint decodes and compresses it again when it writes the PDF."""
+    from PIL import Image
+
+    _, tight, _, renderer = _draw_once(fig, "rgba", _RC, dpi=PNG_DPI)
+    pixels = np.asarray(renderer.buffer_rgba())
+    rows = pixels.shape[0]
+    x0, x1 = round(tight.x0 * PNG_DPI), round(tight.x1 * PNG_DPI)
+    top, bottom = rows - round(tight.y1 * PNG_DPI), rows - round(tight.y0 * PNG_DPI)
+    out = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(pixels[top:bottom, x0:x1, :3])).save(out, format="PNG", compress_level=1)
+    data = base64.b64encode(out.getvalue()).decode("ascii")
     return f'<img class="figure-img" data-figure="{name}" alt="" src="data:image/png;base64,{data}">'
 
 
+def _pt(v: float) -> str:
+    return f"{v:.6f}".rstrip("0").rstrip(".")
+
+
+def _svg_text(fig: Figure, name: str) -> str:
+    text, tight, height_in, _ = _draw_once(fig, "svg", {"svg.hashsalt": name, **_RC}, metadata={"Date": None})
+    view = " ".join(_pt(v * 72) for v in (tight.x0, height_in - tight.y1, tight.width, tight.height))
+    size = f'width="{_pt(tight.width * 72)}pt" height="{_pt(tight.height * 72)}pt" viewBox="{view}"'
+    text = text[text.index("<svg"):]
+    return re.sub(r'<svg([^>]*?) width="[\d.]+pt" height="[\d.]+pt" viewBox="[^"]*"',
+                  lambda m: f'<svg{m.group(1)} class="figure-svg" data-figure="{name}" {size}', text, count=1)
+
+
 def _svg(fig: Figure, name: str) -> str:
-    """Serialise a figure to an SVG element sized by CSS (ids salted by `name` so figures can share a page)."""
+    """Serialise a figure to an SVG element sized by CSS (ids salted by `name` so figures can share a page);
+    under `png_images` also its PNG. The SVG is cropped to the figure's tight box by its viewBox."""
     kept = _KEPT.get()
     if kept is not None:
         kept[name] = fig
@@ -109,16 +167,7 @@ def _svg(fig: Figure, name: str) -> str:
         images[0][name] = _png_img(fig, name)
         if not images[1]:
             return ""
-    buf = io.StringIO()
-    with matplotlib.rc_context({"svg.hashsalt": name, **_RC}):
-        fig.savefig(buf, format="svg", bbox_inches="tight", pad_inches=0.04, metadata={"Date": None})
-    text = buf.getvalue()
-    text = text[text.index("<svg"):]
-    text = re.sub(r'<svg([^>]*?) width="([\d.]+)pt" height="([\d.]+)pt"',
-                  lambda m: f'<svg{m.group(1)} class="figure-svg" data-figure="{name}" '
-                            f'width="{m.group(2)}pt" height="{m.group(3)}pt"',
-                  text, count=1)
-    return text
+    return _svg_text(fig, name)
 
 
 def _figure(height_in: float, ncols: int = 1, nrows: int = 1, **kw):
@@ -257,6 +306,7 @@ def sweep_figure(sweep: pd.DataFrame, name: str = "fig2-sweep") -> str:
         fig.legend(list(handles.values()), list(handles.keys()), loc="lower center", ncol=len(handles),
                    frameon=False, bbox_to_anchor=(0.5, -0.06))
     fig.tight_layout()
+    fig.set_layout_engine(None)
     return _svg(fig, name)
 
 

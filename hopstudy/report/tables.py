@@ -8,8 +8,11 @@ be computed print as an em dash and the row's `note` says why.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
 from typing import Any
 
 import pandas as pd
@@ -168,3 +171,58 @@ def finite(v: Any) -> bool:
     except (TypeError, ValueError):
         return False
 
+
+
+PDF_TABLE_WIDTH_PT = (210 - 14 - 14) / 25.4 * 72
+_CELL_PADDING_PT = 2 * 1.6 / 25.4 * 72
+_CELL_FONT_PT = 8.0
+_BREAKS = re.compile(r" |(?<=-)(?=[^\d\s])")
+
+
+@lru_cache(maxsize=2)
+def _font(bold: bool):
+    from PIL import ImageFont
+
+    name = "DejaVuSans-Bold.ttf" if bold else "DejaVuSans.ttf"
+    return ImageFont.truetype(str(Path(matplotlib_fonts()) / name), 1000)
+
+
+def matplotlib_fonts() -> str:
+    """The folder of the DejaVu fonts matplotlib ships (the report's first choice of font)."""
+    import matplotlib
+
+    return str(Path(matplotlib.get_data_path()) / "fonts" / "ttf")
+
+
+def _text_pt(text: str, bold: bool) -> float:
+    return _font(bold).getlength(text) / 1000 * _CELL_FONT_PT if text else 0.0
+
+
+def pdf_column_widths(t: Table, width_pt: float = PDF_TABLE_WIDTH_PT) -> list[float] | None:
+    """Column widths, in % of the table, close to those WeasyPrint's automatic table layout gives `t` at
+    `width_pt` (CSS 2.1 auto layout: min- and max-content widths from DejaVu Sans metrics at the cells'
+    8 pt, then the width shared out as WeasyPrint does). With them the PDF lays its tables out with
+    `table-layout: fixed`, which spares WeasyPrint measuring every cell twice before laying it out. None
+    when the table is too wide to fit (its words alone overflow the width): the automatic layout decides."""
+    n = len(t.headers)
+    nowrap = t.nowrap + [False] * (n - len(t.nowrap))
+    lo, hi = [0.0] * n, [0.0] * n
+    for j, header in enumerate(t.headers):
+        hi[j] = _text_pt(header, True)
+        lo[j] = max((_text_pt(w, True) for w in _BREAKS.split(header)), default=0.0)
+    for row in t.rows:
+        for j, cell in enumerate(row[:n]):
+            whole = _text_pt(cell, False)
+            hi[j] = max(hi[j], whole)
+            lo[j] = max(lo[j], whole if nowrap[j] else max((_text_pt(w, False) for w in _BREAKS.split(cell)), default=0.0))
+    lo = [v + _CELL_PADDING_PT for v in lo]
+    hi = [v + _CELL_PADDING_PT for v in hi]
+    if sum(hi) <= width_pt:
+        widths = [h + (width_pt - sum(hi)) * h / sum(hi) for h in hi]
+    elif sum(lo) < width_pt:
+        ratio = (width_pt - sum(lo)) / (sum(hi) - sum(lo))
+        widths = [a + (b - a) * ratio for a, b in zip(lo, hi)]
+    else:
+        return None
+    total = sum(widths)
+    return [round(100 * w / total, 2) for w in widths]
