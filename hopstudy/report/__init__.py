@@ -10,9 +10,10 @@ plainly in the report instead of failing the build.
 
 from __future__ import annotations
 
+import gc
 import time
-from collections.abc import Sequence
-from contextlib import nullcontext
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from importlib import resources
@@ -100,11 +101,29 @@ def write_pdf(html: str, path: Path, base_url: str | None = None) -> Path:
     return path
 
 
+@contextmanager
+def _earlier_objects_frozen() -> Iterator[None]:
+    """Within the block Python's full garbage collections leave alone every object made before it (the
+    warehouse's frames, an analysis run in the same process): WeasyPrint makes enough objects to set off
+    several full collections per PDF, each of which would otherwise walk the whole heap (about a second
+    on the whole demo study). Objects made within the block are collected as usual."""
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
 def build_report(wh, formats: Sequence[str] | str = ("html", "pdf"), out_dir: str | Path = "reports",
                  stem: str | None = None, now: datetime | None = None) -> ReportPaths:
     """Collect the study from `wh` and write `<stem>.html` and/or `<stem>.pdf` into `out_dir`
     (stem default: `report-<study name>`). Returns the paths, the section headings and timings."""
     chosen = parse_formats(formats)
+    with _earlier_objects_frozen():
+        return _build_report(wh, chosen, out_dir, stem, now)
+
+
+def _build_report(wh, chosen: tuple[str, ...], out_dir: str | Path, stem: str | None, now: datetime | None) -> ReportPaths:
     t0 = time.perf_counter()
     now = now or datetime.now(UTC)
     with png_images(keep_svg="html" in chosen) if "pdf" in chosen else nullcontext({}) as images:

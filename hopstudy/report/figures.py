@@ -134,8 +134,8 @@ def _png_img(fig: Figure, name: str) -> str:
     _, tight, _, renderer = _draw_once(fig, "rgba", _RC, dpi=PNG_DPI)
     pixels = np.asarray(renderer.buffer_rgba())
     rows = pixels.shape[0]
-    x0, x1 = round(tight.x0 * PNG_DPI), round(tight.x1 * PNG_DPI)
-    top, bottom = rows - round(tight.y1 * PNG_DPI), rows - round(tight.y0 * PNG_DPI)
+    x0, bottom = round(tight.x0 * PNG_DPI), rows - round(tight.y0 * PNG_DPI)
+    x1, top = x0 + int(tight.width * PNG_DPI + 1e-6), bottom - int(tight.height * PNG_DPI + 1e-6)
     out = io.BytesIO()
     Image.fromarray(np.ascontiguousarray(pixels[top:bottom, x0:x1, :3])).save(out, format="PNG", compress_level=1)
     data = base64.b64encode(out.getvalue()).decode("ascii")
