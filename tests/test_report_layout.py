@@ -116,6 +116,7 @@ def test_pdf_column_widths_are_those_of_weasyprints_automatic_layout():
         markup = (f'<html><style>{css}</style><body><table><thead><tr>{"".join(f"<th>{h}</th>" for h in t.headers)}'
                   f"</tr></thead><tbody>{cells}</tbody></table></body></html>")
         table = next(_tables_in(HTML(string=markup).render().pages[0]._page_box, boxes.TableBox))
+        assert table.width * 0.75 == pytest.approx(tables.PDF_TABLE_WIDTH_PT, abs=0.5)  # the page's text width
         auto_pt = [w * 0.75 for w in table.column_widths]
         ours_pt = [p / 100 * table.width * 0.75 for p in tables.pdf_column_widths(t, table.width * 0.75)]
         assert ours_pt == pytest.approx(auto_pt, abs=1.0), (auto_pt, ours_pt)

@@ -184,16 +184,17 @@ def _font(bold: bool):
     from PIL import ImageFont
 
     name = "DejaVuSans-Bold.ttf" if bold else "DejaVuSans.ttf"
-    return ImageFont.truetype(str(Path(matplotlib_fonts()) / name), 1000)
+    return ImageFont.truetype(str(_dejavu_folder() / name), 1000)
 
 
-def matplotlib_fonts() -> str:
-    """The folder of the DejaVu fonts matplotlib ships (the report's first choice of font)."""
+def _dejavu_folder() -> Path:
+    """The DejaVu fonts matplotlib ships (DejaVu Sans is the report's first choice of font)."""
     import matplotlib
 
-    return str(Path(matplotlib.get_data_path()) / "fonts" / "ttf")
+    return Path(matplotlib.get_data_path()) / "fonts" / "ttf"
 
 
+@lru_cache(maxsize=8192)
 def _text_pt(text: str, bold: bool) -> float:
     return _font(bold).getlength(text) / 1000 * _CELL_FONT_PT if text else 0.0
 
