@@ -172,7 +172,6 @@ def finite(v: Any) -> bool:
         return False
 
 
-
 PDF_TABLE_WIDTH_PT = (210 - 14 - 14) / 25.4 * 72
 _CELL_PADDING_PT = 2 * 1.6 / 25.4 * 72
 _CELL_FONT_PT = 8.0
