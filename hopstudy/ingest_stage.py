@@ -130,6 +130,7 @@ class _Context:
     charge_logs: dict[str, ChargeLog] = field(default_factory=dict)  # parsed in this ingest, by SHA-256
     read_shas: dict[str, tuple[tuple[int, int], str]] = field(default_factory=dict)  # path -> (size, mtime), sha
     known: ingest_sql.KnownFiles | None = None  # what the warehouse holds; None: load again before use
+    new_files: ingest_sql.NewFiles | None = None  # rows of a group's new files, written at its end
 
 
 def _remember(ctx: _Context, raw: Raw) -> None:
@@ -245,15 +246,13 @@ def _is_new(ctx: _Context, raw: Raw) -> bool:
 
 
 def _begin_version(ctx: _Context, raw: Raw, kind: str, lines_total: int, lines_damaged: int,
-                   experiment_id: str | None = None, new: bool = False) -> tuple[str, int]:
-    """Inside a transaction: supersede the old version (if any) and record this one. A file that is not
-    `new` may change what the warehouse holds in ways `ctx.known` does not follow: it is loaded again."""
-    if new:
-        outcome, version = "ingested", 1
-    else:
-        ctx.known = None
-        outcome = "new_version" if ingest_sql.supersede(ctx.wh, raw.path) else "ingested"
-        version = ingest_sql.next_version(ctx.wh, raw.path)
+                   experiment_id: str | None = None) -> tuple[str, int]:
+    """Inside a transaction: supersede the old version (if any) and record this one. This may change what
+    the warehouse holds in ways `ctx.known` does not follow: it is loaded again (a file new to the
+    warehouse goes through `_store_new`)."""
+    ctx.known = None
+    outcome = "new_version" if ingest_sql.supersede(ctx.wh, raw.path) else "ingested"
+    version = ingest_sql.next_version(ctx.wh, raw.path)
     ingest_sql.insert_raw_file(ctx.wh, path=raw.path, sha256=raw.sha256, kind=kind, size=len(raw.data),
                                lines_total=lines_total, lines_damaged=lines_damaged, version=version,
                                experiment_id=experiment_id)
@@ -274,30 +273,67 @@ def _charge_log(ctx: _Context, raw: Raw, parsed: ChargeLog | HopstudyError | Non
 
 def _store_charger(ctx: _Context, raw: Raw, log: ChargeLog) -> FileResult:
     new = _is_new(ctx, raw)
-    done = None if new else _unchanged(ctx, raw, "charger")
+    if new:
+        return _store_new(ctx, raw, "charger", log.lines_total, log.lines_damaged, None,
+                          lambda rows: _new_charger_rows(ctx, rows, raw, log))
+    _write_new_files(ctx)
+    done = _unchanged(ctx, raw, "charger")
     if done:
         return done
-    if not new and ingest_sql.linked_experiments(ctx.wh, "charger", raw.path):
+    if ingest_sql.linked_experiments(ctx.wh, "charger", raw.path):
         log.charge_for_experiment(raw.path)
     with ctx.wh.transaction():
-        outcome, version = _begin_version(ctx, raw, "charger", log.lines_total, log.lines_damaged, new=new)
+        outcome, version = _begin_version(ctx, raw, "charger", log.lines_total, log.lines_damaged)
         ingest_sql.insert_damaged(ctx.wh, raw.sha256, [d[0] for d in log.damaged], [d[1] for d in log.damaged],
-                                  [d[2] for d in log.damaged], new=new)
-        summary = log.summary()
-        summary["flag_reason"] = _charge_flag(ctx, log)
-        ingest_sql.insert_charge(ctx.wh, raw.sha256, raw.path, summary, new=new)
-        ingest_sql.insert_charge_phases(ctx.wh, raw.sha256, log.phases_frame(), new=new)
-        ingest_sql.insert_charger_records(ctx.wh, raw.sha256, log.records, new=new)
-        if not new:
-            ingest_sql.relink_experiments(ctx.wh, "charger", raw.path, raw.sha256)
-    if new:
-        ctx.known.add(raw.path, raw.sha256)
+                                  [d[2] for d in log.damaged])
+        ingest_sql.insert_charge(ctx.wh, raw.sha256, raw.path, _charge_summary(ctx, log))
+        ingest_sql.insert_charge_phases(ctx.wh, raw.sha256, log.phases_table)
+        ingest_sql.insert_charger_records(ctx.wh, raw.sha256, log.records_table)
+        ingest_sql.relink_experiments(ctx.wh, "charger", raw.path, raw.sha256)
     return FileResult(raw.path, "charger", raw.sha256, outcome, version, log.lines_total, log.lines_damaged)
 
 
+def _charge_summary(ctx: _Context, log: ChargeLog) -> dict:
+    summary = log.summary()
+    summary["flag_reason"] = _charge_flag(ctx, log)
+    return summary
+
+
+def _new_charger_rows(ctx: _Context, rows: ingest_sql.NewFiles, raw: Raw, log: ChargeLog) -> None:
+    rows.damaged_lines(raw.sha256, [d[0] for d in log.damaged], [d[1] for d in log.damaged],
+                       [d[2] for d in log.damaged])
+    rows.charge(raw.sha256, raw.path, _charge_summary(ctx, log), log.phases_table, log.records_table)
+
+
+def _store_new(ctx: _Context, raw: Raw, kind: str, lines_total: int, lines_damaged: int,
+               experiment_id: str | None, add_rows) -> FileResult:
+    """A file the warehouse has never seen, as version 1: its rows (`add_rows` gathers them after its
+    raw-file row) join those of its group, written at the group's end, or are written now in a
+    transaction of its own."""
+    rows = ctx.new_files if ctx.new_files is not None else ingest_sql.NewFiles()
+    rows.raw_file(path=raw.path, sha256=raw.sha256, kind=kind, size=len(raw.data), lines_total=lines_total,
+                  lines_damaged=lines_damaged, experiment_id=experiment_id)
+    add_rows(rows)
+    if ctx.new_files is None:
+        with ctx.wh.transaction():
+            rows.write(ctx.wh)
+    ctx.known.add(raw.path, raw.sha256, experiment_id if kind == "pot" else None)
+    return FileResult(raw.path, kind, raw.sha256, "ingested", 1, lines_total, lines_damaged, experiment_id)
+
+
+def _write_new_files(ctx: _Context) -> None:
+    """Write the rows gathered so far in this group (before a file that looks up what the warehouse holds)."""
+    if ctx.new_files is not None:
+        ctx.new_files.write(ctx.wh)
+
+
 def _charger(ctx: _Context, raw: Raw, parsed: ChargeLog | HopstudyError | None = None) -> FileResult:
-    done = None if _is_new(ctx, raw) else _unchanged(ctx, raw, "charger")
-    return done or _store_charger(ctx, raw, _charge_log(ctx, raw, parsed))
+    if not _is_new(ctx, raw):
+        _write_new_files(ctx)
+        done = _unchanged(ctx, raw, "charger")
+        if done:
+            return done
+    return _store_charger(ctx, raw, _charge_log(ctx, raw, parsed))
 
 
 def _charge_flag(ctx: _Context, log: ChargeLog) -> str | None:
@@ -352,6 +388,8 @@ def _pot(ctx: _Context, raw: Raw, experiment_id: str | None = None,
          parsed: PotLog | HopstudyError | None = None) -> FileResult:
     wanted = experiment_id or ctx.experiment_id
     new = _is_new(ctx, raw)
+    if not new:
+        _write_new_files(ctx)
     clash = _pot_clash(ctx, wanted, raw.path, raw.sha256, stored_only=True) if wanted and not new else None
     if clash:
         raise HopstudyError(f"{raw.path}: {clash}")
@@ -363,7 +401,10 @@ def _pot(ctx: _Context, raw: Raw, experiment_id: str | None = None,
     if not exp:
         raise HopstudyError(f"{raw.path}:{header.header_lines}: no experiment id: give `# experiment:` in the"
                             " header or --experiment")
-    clash = None if new and exp not in ctx.known.pot_experiments else _pot_clash(ctx, exp, raw.path, raw.sha256)
+    clash = None
+    if not new or exp in ctx.known.pot_experiments:
+        _write_new_files(ctx)
+        clash = _pot_clash(ctx, exp, raw.path, raw.sha256)
     if clash:
         raise HopstudyError(f"{raw.path}: {clash}")
     named_by = [] if new else [e for e in ingest_sql.linked_experiments(ctx.wh, "pot", raw.path) if e != exp]
@@ -373,18 +414,21 @@ def _pot(ctx: _Context, raw: Raw, experiment_id: str | None = None,
     if isinstance(parsed, HopstudyError):
         raise parsed
     pot = parsed if parsed is not None else read_pot_log(raw.data, raw.path, wanted)
+    reasons = [REASONS[int(c)] for c in pot.damaged_reason]
+    if new:
+        def rows(new_files: ingest_sql.NewFiles) -> None:
+            new_files.damaged_lines(raw.sha256, pot.damaged_line_no, reasons, pot.damaged_excerpt)
+            new_files.pot_log(raw.sha256, raw.path, pot)
+
+        return _store_new(ctx, raw, "pot", pot.lines_total, pot.lines_damaged, exp, rows)
     with ctx.wh.transaction():
-        outcome, version = _begin_version(ctx, raw, "pot", pot.lines_total, pot.lines_damaged, exp, new=new)
-        ingest_sql.insert_damaged(ctx.wh, raw.sha256, pot.damaged_line_no,
-                                  [REASONS[int(c)] for c in pot.damaged_reason], pot.damaged_excerpt, new=new)
-        if new or not ingest_sql.pot_stored(ctx.wh, raw.sha256):
+        outcome, version = _begin_version(ctx, raw, "pot", pot.lines_total, pot.lines_damaged, exp)
+        ingest_sql.insert_damaged(ctx.wh, raw.sha256, pot.damaged_line_no, reasons, pot.damaged_excerpt)
+        if not ingest_sql.pot_stored(ctx.wh, raw.sha256):
             ingest_sql.insert_pot_log(ctx.wh, raw.sha256, raw.path, pot)
         else:
             ingest_sql.make_pot_current(ctx.wh, raw.sha256)
-        if not new:
-            ingest_sql.relink_experiments(ctx.wh, "pot", raw.path, raw.sha256)
-    if new:
-        ctx.known.add(raw.path, raw.sha256, exp)
+        ingest_sql.relink_experiments(ctx.wh, "pot", raw.path, raw.sha256)
     return FileResult(raw.path, "pot", raw.sha256, outcome, version, pot.lines_total, pot.lines_damaged, exp)
 
 
@@ -869,18 +913,23 @@ def _ingest_group(ctx: _Context, files: list[tuple[Path, str]], ahead: ReadAhead
         return
     done_before = dict(ctx.done)
     taken: list[Future | None] = []
+    ctx.new_files = ingest_sql.NewFiles()
     try:
         with ctx.wh.transaction():
             for p, k in files:
                 taken.append(ahead.take(k))
                 _ingest_one(ctx, p, k, taken[-1])
+            ctx.new_files.write(ctx.wh)
     except (HopstudyError, DatabaseError, OSError):
+        ctx.new_files = None
         ctx.done.clear()
         ctx.done.update(done_before)
         ctx.known = None
         for i, (p, k) in enumerate(files):
             got = taken[i] if i < len(taken) else ahead.take(k)
             attempt(p, lambda p=p, k=k, got=got: _ingest_one(ctx, p, k, got))
+    finally:
+        ctx.new_files = None
 
 
 def _ingest_one(ctx: _Context, p: Path, kind: str, ahead: Future | None = None) -> None:

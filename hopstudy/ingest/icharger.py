@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
+from functools import cached_property
 from itertools import pairwise
 from typing import TYPE_CHECKING
 
@@ -290,6 +291,23 @@ class ChargeLog:
             "discharge_evidence": self.discharge_evidence,
         }
 
+    @cached_property
+    def phases_table(self) -> pa.Table:
+        """`phases_frame` as Arrow in PHASE_SCHEMA (made in the read-ahead thread, beside the writer)."""
+        frame = self.phases_frame()
+        if frame.empty:
+            return PHASE_SCHEMA.empty_table()
+        return pa.Table.from_pandas(frame[PHASE_SCHEMA.names], schema=PHASE_SCHEMA,
+                                    preserve_index=False).replace_schema_metadata(None)
+
+    @cached_property
+    def records_table(self) -> pa.Table | None:
+        """`records` as Arrow in RECORD_SCHEMA (None without records)."""
+        if self.records is None or self.records.empty:
+            return None
+        return pa.Table.from_pandas(self.records[RECORD_SCHEMA.names], schema=RECORD_SCHEMA,
+                                    preserve_index=False).replace_schema_metadata(None)
+
     def phases_frame(self) -> pd.DataFrame:
         """One row per phase of every run (what `charge_phases` stores)."""
         import pandas as pd
@@ -307,6 +325,21 @@ _PLAIN_INTS = re.compile(rb"-?[0-9]+(?:;-?[0-9]+)*")  # int() would also take "1
 PHASE_COLUMNS = ("run", "phase", "mode", "kind", "first_line", "last_line", "start_line", "n_records",
                  "start_time_s", "end_time_s", "first_count_mah", "start_mah", "end_mah", "integrated_mah",
                  "restarted", "end_voltage_v")
+
+
+PHASE_SCHEMA = pa.schema([
+    ("run", pa.int32()), ("phase", pa.int32()), ("mode", pa.int32()), ("kind", pa.string()),
+    ("first_line", pa.int32()), ("last_line", pa.int32()), ("start_line", pa.int32()), ("n_records", pa.int32()),
+    ("start_time_s", pa.float64()), ("end_time_s", pa.float64()), ("first_count_mah", pa.float64()),
+    ("start_mah", pa.float64()), ("end_mah", pa.float64()), ("integrated_mah", pa.float64()),
+    ("restarted", pa.bool_()), ("end_voltage_v", pa.float64()),
+])
+RECORD_SCHEMA = pa.schema([
+    ("line_no", pa.int32()), ("run", pa.int32()), ("channel", pa.int32()), ("mode", pa.int32()),
+    ("time_s", pa.float64()), ("current_a", pa.float64()), ("input_v", pa.float64()), ("battery_v", pa.float64()),
+    ("capacity_mah", pa.float64()), ("int_temp_c", pa.float64()), ("ext_temp_c", pa.float64()),
+    ("cell_mv", INT_LIST), ("raw_fields", INT_LIST),
+])
 
 
 def integrate_mah(time_s: np.ndarray, current_a: np.ndarray) -> float | None:

@@ -7,7 +7,7 @@ never row by row. Callers wrap each file in `wh.transaction()` so a file lands w
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -234,12 +234,24 @@ def _fill_inputs_sha(wh: Warehouse) -> None:
 
 def insert_raw_file(wh: Warehouse, *, path: str, sha256: str, kind: str, size: int, lines_total: int,
                     lines_damaged: int, version: int, experiment_id: str | None = None,
-                    note: str | None = None) -> int:
-    return int(wh.con.execute(
-        "INSERT INTO raw_files (path, sha256, kind, bytes, lines_total, lines_damaged, status, version,"
-        " experiment_id, note) VALUES (?, ?, ?, ?, ?, ?, 'current', ?, ?, ?) RETURNING raw_file_id",
-        [path, sha256, kind, size, lines_total, lines_damaged, version, experiment_id, note],
-    ).fetchone()[0])
+                    note: str | None = None) -> None:
+    _insert_raw_files(wh, [[path, sha256, kind, size, lines_total, lines_damaged, version, experiment_id, note]])
+
+
+def _insert_raw_files(wh: Warehouse, rows: list[list]) -> None:
+    """Raw-file versions (`_RAW_FILE_COLUMNS` each), current, their ids given in this order."""
+    if rows:
+        wh.con.execute(
+            f"INSERT INTO raw_files (status, {', '.join(_RAW_FILE_COLUMNS)}) VALUES"
+            f" {_values_sql(len(rows), len(_RAW_FILE_COLUMNS) + 1)}", [v for r in rows for v in ["current", *r]])
+
+
+def _damaged_table(line_no, reason, excerpt) -> pa.Table:
+    return pa.table({
+        "line_no": _arrow(np.asarray(line_no, dtype=np.int64)),
+        "reason": _arrow(reason, pa.string()),
+        "excerpt": _arrow(excerpt, pa.string()),
+    })
 
 
 def insert_damaged(wh: Warehouse, sha256: str, line_no: np.ndarray, reason: list[str] | np.ndarray,
@@ -250,13 +262,62 @@ def insert_damaged(wh: Warehouse, sha256: str, line_no: np.ndarray, reason: list
         return
     if not new and wh.con.execute("SELECT 1 FROM damaged_lines WHERE sha256 = ? LIMIT 1", [sha256]).fetchone():
         return
-    table = pa.table({
-        "line_no": _arrow(np.asarray(line_no, dtype=np.int64)),
-        "reason": _arrow(reason, pa.string()),
-        "excerpt": _arrow(excerpt, pa.string()),
-    })
-    with wh.registered("_damaged", table) as con:
-        con.execute("INSERT INTO damaged_lines SELECT ?, line_no, reason, excerpt FROM _damaged", [sha256])
+    _insert_damaged(wh, [(sha256, _damaged_table(line_no, reason, excerpt))])
+
+
+def _insert_damaged(wh: Warehouse, parts: list[tuple[str, pa.Table]]) -> None:
+    parts = [(sha256, t) for sha256, t in parts if t.num_rows]
+    if not parts:
+        return
+    rows = pa.concat_tables([t.append_column("sha256", pa.array([sha256] * t.num_rows, pa.string()))
+                             for sha256, t in parts])
+    with wh.registered("_damaged", rows) as con:
+        con.execute("INSERT INTO damaged_lines SELECT sha256, line_no, reason, excerpt FROM _damaged")
+
+
+@dataclass
+class NewFiles:
+    """The rows of raw files new to the warehouse (never seen: no version, link or stored rows to look
+    up), gathered and written together: one INSERT per table for a group of files rather than a dozen
+    statements per file. `write` inside the transaction that holds them; files keep the order added."""
+
+    raw_files: list[list] = field(default_factory=list)
+    damaged: list[tuple[str, pa.Table]] = field(default_factory=list)
+    pot_logs: list[tuple[str, str, PotLog]] = field(default_factory=list)
+    charges: list[list] = field(default_factory=list)
+    phases: list[tuple[str, pa.Table]] = field(default_factory=list)
+    records: list[tuple[str, pa.Table | None]] = field(default_factory=list)
+
+    def raw_file(self, *, path: str, sha256: str, kind: str, size: int, lines_total: int, lines_damaged: int,
+                 experiment_id: str | None = None) -> None:
+        """Version 1 of a file."""
+        self.raw_files.append([path, sha256, kind, size, lines_total, lines_damaged, 1, experiment_id, None])
+
+    def damaged_lines(self, sha256: str, line_no, reason, excerpt) -> None:
+        if len(line_no):
+            self.damaged.append((sha256, _damaged_table(line_no, reason, excerpt)))
+
+    def pot_log(self, sha256: str, path: str, pot: PotLog) -> None:
+        self.pot_logs.append((sha256, path, pot))
+
+    def charge(self, sha256: str, path: str, charge: dict, phases: pa.Table, records: pa.Table | None) -> None:
+        """A charger log's summary (as `insert_charge`), phases and records (as Arrow)."""
+        self.charges.append([sha256, path] + [charge[c] for c in _CHARGE_COLUMNS])
+        self.phases.append((sha256, phases))
+        self.records.append((sha256, records))
+
+    def write(self, wh: Warehouse) -> None:
+        """Every row gathered, then nothing is held any more."""
+        _insert_raw_files(wh, self.raw_files)
+        _insert_damaged(wh, self.damaged)
+        _insert_pot_logs(wh, self.pot_logs)
+        if self.charges:
+            wh.con.execute(f"INSERT INTO charges (source_sha256, path, {', '.join(_CHARGE_COLUMNS)}) VALUES"
+                           f" {_values_sql(len(self.charges), len(_CHARGE_COLUMNS) + 2)}",
+                           [v for row in self.charges for v in row])
+        _insert_keyed(wh, "charge_phases", self.phases)
+        _insert_keyed(wh, "charger_records", self.records)
+        self.__init__()
 
 
 def pot_stored(wh: Warehouse, sha256: str) -> bool:
@@ -286,52 +347,97 @@ def make_pot_current(wh: Warehouse, sha256: str) -> None:
     wh.con.execute("UPDATE jump_detections SET stale = FALSE WHERE source_sha256 = ? AND stale", [sha256])
 
 
-def insert_pot_log(wh: Warehouse, sha256: str, path: str, pot: PotLog) -> None:
-    """One pot log: its header row, its key, its segments, every sample (Arrow, one INSERT, keyed by the
-    log's small integer key rather than its SHA-256), its gaps."""
+_RAW_FILE_COLUMNS = ("path", "sha256", "kind", "bytes", "lines_total", "lines_damaged", "version", "experiment_id",
+                     "note")
+_POT_LOG_COLUMNS = ("source_sha256", "path", "experiment_id", "started", "rate_hz", "counts_per_m", "zero_counts",
+                    "com_offset_m", "has_mode", "n_samples", "n_segments", "n_dropped_packets", "lines_total",
+                    "lines_damaged", "header_lines")
+_SAMPLE_SCHEMA = pa.schema([("pot_log_key", pa.int32()), ("segment", pa.int32()), ("seq", pa.int32()),
+                           ("t_ms", pa.int64()), ("counts", pa.int32()), ("mode", pa.int16()),
+                           ("line_no", pa.int32())])
+
+
+def _values_sql(n_rows: int, n_columns: int) -> str:
+    row = "(" + ", ".join("?" * n_columns) + ")"
+    return ", ".join([row] * n_rows)
+
+
+def _pot_log_row(sha256: str, path: str, pot: PotLog) -> list:
     h = pot.header
+    return [sha256, path, h.experiment_id, h.started, h.rate_hz, h.counts_per_m, h.zero_counts, h.com_offset_m,
+            h.has_mode, pot.n_samples, pot.n_segments, pot.n_dropped_packets, pot.lines_total, pot.lines_damaged,
+            h.header_lines]
+
+
+def _pot_samples(key: int, pot: PotLog) -> pa.Table:
     mode = (_arrow(pot.mode) if pot.mode is not None else pa.nulls(pot.n_samples, pa.int16()))
-    samples = pa.table({
+    return pa.table({
+        "pot_log_key": _arrow(np.full(pot.n_samples, key, np.int32)),
         "segment": _arrow(pot.segment), "seq": _arrow(pot.seq), "t_ms": _arrow(pot.t_ms),
         "counts": _arrow(pot.counts), "mode": mode, "line_no": _arrow(pot.line_no),
-    })
+    }).cast(_SAMPLE_SCHEMA)
+
+
+def _pot_segments(sha256: str, pot: PotLog) -> pa.Table:
     n_seg = pot.segment_offset_s.size if pot.n_samples else 0
     firsts = np.searchsorted(pot.segment, np.arange(n_seg))
-    segments = pa.table({
-        "segment": _arrow(np.arange(n_seg, dtype=np.int32)), "offset_s": _arrow(pot.segment_offset_s[:n_seg]),
-        "first_line_no": _arrow(pot.line_no[firsts] if n_seg else np.array([], np.int32)),
+    return pa.table({
+        "source_sha256": pa.array([sha256] * n_seg, pa.string()),
+        "segment": _arrow(np.arange(n_seg, dtype=np.int32)),
+        "offset_s": _arrow(np.asarray(pot.segment_offset_s[:n_seg], np.float64)),
+        "first_line_no": _arrow(np.asarray(pot.line_no[firsts] if n_seg else np.array([], np.int32), np.int32)),
         "n_samples": _arrow(np.diff(np.append(firsts, pot.n_samples)).astype(np.int64)),
     })
-    gaps = pa.table({
-        "segment": _arrow(pot.gap_segment), "t_before_s": _arrow(pot.gap_t_before_s),
-        "t_after_s": _arrow(pot.gap_t_after_s), "missing_packets": _arrow(pot.gap_missing_packets),
-        "damaged_lines": _arrow(pot.gap_damaged_lines),
+
+
+def _pot_gaps(sha256: str, pot: PotLog) -> pa.Table:
+    return pa.table({
+        "source_sha256": pa.array([sha256] * pot.gap_segment.size, pa.string()),
+        "segment": _arrow(pot.gap_segment, pa.int32()), "t_before_s": _arrow(pot.gap_t_before_s, pa.float64()),
+        "t_after_s": _arrow(pot.gap_t_after_s, pa.float64()),
+        "missing_packets": _arrow(pot.gap_missing_packets, pa.int64()),
+        "damaged_lines": _arrow(pot.gap_damaged_lines, pa.int64()),
     })
+
+
+def _insert_pot_logs(wh: Warehouse, logs: list[tuple[str, str, PotLog]]) -> None:
+    """Pot logs (SHA-256, path, parsed log) in order: their header rows, their keys (the next numbers, in
+    this order), their segments, every sample (Arrow, one INSERT for all of them, keyed by the log's
+    small integer key rather than its SHA-256), their gaps."""
+    if not logs:
+        return
     con = wh.con
-    con.execute(
-        "INSERT INTO pot_logs (source_sha256, path, experiment_id, started, rate_hz, counts_per_m, zero_counts,"
-        " com_offset_m, has_mode, n_samples, n_segments, n_dropped_packets, lines_total, lines_damaged,"
-        " header_lines) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-        [sha256, path, h.experiment_id, h.started, h.rate_hz, h.counts_per_m, h.zero_counts, h.com_offset_m,
-         h.has_mode, pot.n_samples, pot.n_segments, pot.n_dropped_packets, pot.lines_total,
-         pot.lines_damaged, h.header_lines],
-    )
-    key = int(con.execute(
-        "INSERT INTO pot_log_keys SELECT coalesce(max(pot_log_key), 0) + 1, ? FROM pot_log_keys RETURNING pot_log_key",
-        [sha256]).fetchone()[0])
+    con.execute(f"INSERT INTO pot_logs ({', '.join(_POT_LOG_COLUMNS)}) VALUES"
+                f" {_values_sql(len(logs), len(_POT_LOG_COLUMNS))}",
+                [v for sha256, path, pot in logs for v in _pot_log_row(sha256, path, pot)])
+    first = int(con.execute("SELECT coalesce(max(pot_log_key), 0) + 1 FROM pot_log_keys").fetchone()[0])
+    con.execute(f"INSERT INTO pot_log_keys VALUES {_values_sql(len(logs), 2)}",
+                [v for i, (sha256, _, _) in enumerate(logs) for v in (first + i, sha256)])
+    samples = pa.concat_tables([_pot_samples(first + i, pot) for i, (_, _, pot) in enumerate(logs)])
+    segments = pa.concat_tables([_pot_segments(sha256, pot) for sha256, _, pot in logs])
+    gaps = pa.concat_tables([_pot_gaps(sha256, pot) for sha256, _, pot in logs])
     with wh.registered("_pot_samples", samples), wh.registered("_pot_segments", segments), \
             wh.registered("_pot_gaps", gaps):
-        con.execute("INSERT INTO pot_sample_rows SELECT ?, segment, seq, t_ms, counts, mode, line_no"
-                    " FROM _pot_samples", [key])
-        con.execute("INSERT INTO pot_segments SELECT ?, segment, offset_s, first_line_no, n_samples"
-                    " FROM _pot_segments", [sha256])
-        con.execute("INSERT INTO pot_gaps SELECT ?, segment, t_before_s, t_after_s, missing_packets, damaged_lines"
-                    " FROM _pot_gaps", [sha256])
+        con.execute(f"INSERT INTO pot_sample_rows SELECT {', '.join(_SAMPLE_SCHEMA.names)} FROM _pot_samples")
+        con.execute("INSERT INTO pot_segments SELECT source_sha256, segment, offset_s, first_line_no, n_samples"
+                    " FROM _pot_segments")
+        con.execute("INSERT INTO pot_gaps SELECT source_sha256, segment, t_before_s, t_after_s, missing_packets,"
+                    " damaged_lines FROM _pot_gaps")
+
+
+def insert_pot_log(wh: Warehouse, sha256: str, path: str, pot: PotLog) -> None:
+    """One pot log: its header row, its key, its segments, every sample, its gaps."""
+    _insert_pot_logs(wh, [(sha256, path, pot)])
 
 
 def current_pot_log(wh: Warehouse, path: str) -> dict | None:
     row = wh.query_df("SELECT * FROM pot_logs WHERE path = ? AND status = 'current' LIMIT 1", [path])
     return None if row.empty else row.iloc[0].to_dict()
+
+
+_CHARGE_COLUMNS = ("format", "model", "channel", "cell_slots", "n_records", "n_runs", "n_charge_phases",
+                   "charge_start_mah", "charge_end_mah", "charged_mah", "end_voltage_v", "charge_status",
+                   "counter_mah", "integrated_mah", "flag_reason", "discharge_evidence")
 
 
 def insert_charge(wh: Warehouse, sha256: str, path: str, charge: dict, new: bool = False) -> None:
@@ -340,12 +446,10 @@ def insert_charge(wh: Warehouse, sha256: str, path: str, charge: dict, new: bool
     if not new and wh.con.execute("SELECT 1 FROM charges WHERE source_sha256 = ? AND path = ? AND status = 'current'",
                       [sha256, path]).fetchone():
         return
-    cols = ["format", "model", "channel", "cell_slots", "n_records", "n_runs", "n_charge_phases",
-            "charge_start_mah", "charge_end_mah", "charged_mah", "end_voltage_v", "charge_status",
-            "counter_mah", "integrated_mah", "flag_reason", "discharge_evidence"]
     wh.con.execute(
-        f"INSERT INTO charges (source_sha256, path, {', '.join(cols)}) VALUES ({', '.join('?' * (len(cols) + 2))})",
-        [sha256, path] + [charge[c] for c in cols],
+        f"INSERT INTO charges (source_sha256, path, {', '.join(_CHARGE_COLUMNS)})"
+        f" VALUES ({_values_sql(1, len(_CHARGE_COLUMNS) + 2)[1:-1]})",
+        [sha256, path] + [charge[c] for c in _CHARGE_COLUMNS],
     )
 
 
@@ -365,56 +469,36 @@ def current_charge_flags(wh: Warehouse, shas: list[str]) -> pd.DataFrame:
         " WHERE charger_sha256 IN (SELECT unnest(?::TEXT[])) ORDER BY path", [list(shas)])
 
 
-_PHASE_SCHEMA = pa.schema([
-    ("run", pa.int32()), ("phase", pa.int32()), ("mode", pa.int32()), ("kind", pa.string()),
-    ("first_line", pa.int32()), ("last_line", pa.int32()), ("start_line", pa.int32()), ("n_records", pa.int32()),
-    ("start_time_s", pa.float64()), ("end_time_s", pa.float64()), ("first_count_mah", pa.float64()),
-    ("start_mah", pa.float64()), ("end_mah", pa.float64()), ("integrated_mah", pa.float64()),
-    ("restarted", pa.bool_()), ("end_voltage_v", pa.float64()),
-])
-
-
-def insert_charge_phases(wh: Warehouse, sha256: str, phases: pd.DataFrame, new: bool = False) -> None:
-    """The phases of one charger log (one INSERT); bytes already stored are made current again."""
+def insert_charge_phases(wh: Warehouse, sha256: str, phases: pa.Table, new: bool = False) -> None:
+    """The phases of one charger log (Arrow, one INSERT); bytes already stored are made current again."""
     if not new and wh.con.execute("SELECT 1 FROM charge_phases WHERE source_sha256 = ? LIMIT 1", [sha256]).fetchone():
         wh.con.execute("UPDATE charge_phases SET status = 'current' WHERE source_sha256 = ? AND status <> 'current'",
                        [sha256])
         return
-    if phases.empty:
-        return
-    table = pa.Table.from_pandas(phases[_PHASE_SCHEMA.names], schema=_PHASE_SCHEMA, preserve_index=False)
-    with wh.registered("_charge_phases", table) as con:
-        con.execute(
-            f"INSERT INTO charge_phases ({', '.join(['source_sha256'] + _PHASE_SCHEMA.names)})"
-            f" SELECT ?, {', '.join(_PHASE_SCHEMA.names)} FROM _charge_phases",
-            [sha256],
-        )
+    _insert_keyed(wh, "charge_phases", [(sha256, phases)])
 
 
-_CHARGER_RECORD_SCHEMA = pa.schema([
-    ("line_no", pa.int32()), ("run", pa.int32()), ("channel", pa.int32()), ("mode", pa.int32()),
-    ("time_s", pa.float64()), ("current_a", pa.float64()), ("input_v", pa.float64()), ("battery_v", pa.float64()),
-    ("capacity_mah", pa.float64()), ("int_temp_c", pa.float64()), ("ext_temp_c", pa.float64()),
-    ("cell_mv", pa.list_(pa.int32())), ("raw_fields", pa.list_(pa.int32())),
-])
-
-
-def insert_charger_records(wh: Warehouse, sha256: str, records: pd.DataFrame, new: bool = False) -> None:
+def insert_charger_records(wh: Warehouse, sha256: str, records: pa.Table | None, new: bool = False) -> None:
     """Every good record of one charger log (Arrow, one INSERT); bytes already stored are made current again."""
     if not new and wh.con.execute("SELECT 1 FROM charger_records WHERE source_sha256 = ? LIMIT 1", [sha256]).fetchone():
         wh.con.execute("UPDATE charger_records SET status = 'current' WHERE source_sha256 = ? AND status <> 'current'",
                        [sha256])
         return
-    if records is None or records.empty:
+    _insert_keyed(wh, "charger_records", [(sha256, records)])
+
+
+def _insert_keyed(wh: Warehouse, table: str, parts: list[tuple[str, pa.Table | None]]) -> None:
+    """Rows of several files into `table` (one INSERT), each file's rows keyed by its SHA-256 in
+    `source_sha256`, in the order given; the Arrow tables' columns are the table's columns by name."""
+    parts = [(sha256, t) for sha256, t in parts if t is not None and t.num_rows]
+    if not parts:
         return
-    table = pa.Table.from_pandas(records[_CHARGER_RECORD_SCHEMA.names], schema=_CHARGER_RECORD_SCHEMA,
-                                 preserve_index=False)
-    with wh.registered("_charger_records", table) as con:
-        con.execute(
-            f"INSERT INTO charger_records ({', '.join(['source_sha256'] + _CHARGER_RECORD_SCHEMA.names)})"
-            f" SELECT ?, {', '.join(_CHARGER_RECORD_SCHEMA.names)} FROM _charger_records",
-            [sha256],
-        )
+    names = parts[0][1].schema.names
+    rows = pa.concat_tables([t.append_column("source_sha256", pa.array([sha256] * t.num_rows, pa.string()))
+                             for sha256, t in parts])
+    with wh.registered("_keyed_rows", rows) as con:
+        con.execute(f"INSERT INTO {table} (source_sha256, {', '.join(names)})"
+                    f" SELECT source_sha256, {', '.join(names)} FROM _keyed_rows")
 
 
 def insert_passive(wh: Warehouse, sha256: str, path: str, fit: dict, points: pd.DataFrame) -> int:
