@@ -91,9 +91,9 @@ def fit_passive(durations_min, charged_mah, *, at_duration_min: float, min_point
         s2 = sse / (n - 2)
         se_b = math.sqrt(s2 / sxx)
         se_a = math.sqrt(s2 * (1.0 / n + xm ** 2 / sxx))
-        from scipy import stats  # here, not at import: ingesting a pot log never fits a line
+        from scipy import special  # here, not at import: ingesting a pot log never fits a line
 
-        t = float(stats.t.ppf(0.5 + level / 2, n - 2))
+        t = float(special.stdtrit(n - 2, 0.5 + level / 2))  # what stats.t.ppf computes, without loading stats
     fit = PassiveFit(a, b, r2, se_a, se_b, n, float(at_duration_min), at, None, None, float(xm), sxx, s2, t)
     band = fit.prediction_band(at_duration_min)
     if band is None:
