@@ -1,4 +1,4 @@
-"""Raw logs read, hashed and parsed in a second thread ahead of the ingest that stores them.
+"""Raw logs read, hashed and parsed in other threads ahead of the ingest that stores them.
 
 No warehouse here: the readers (numpy, Arrow) and DuckDB's inserts release the GIL, so the two cores
 work at once while only the ingest's own thread writes. A command can start reading the files it was
@@ -62,21 +62,28 @@ def parse_charger(raw: Raw) -> ChargeLog:
 def read_and_parse(p: Path, kind: str, experiment_id: str | None, stored: dict[str, str]):
     """A pot or charger log read, hashed and parsed (no warehouse: this runs beside the writer). A file
     whose bytes are the stored current version is not parsed (its handler stops at `unchanged`); a
-    reader's error is returned, to be raised where the handler would have parsed."""
+    reader's error is returned, to be raised where the handler would have parsed. A charger log's Arrow
+    tables are made here too."""
     raw = read_raw(p, kind)
     if stored.get(raw.path) == raw.sha256:
         return raw, None
     try:
-        return raw, (read_pot_log(raw.data, raw.path, experiment_id) if kind == "pot" else parse_charger(raw))
+        if kind == "pot":
+            return raw, read_pot_log(raw.data, raw.path, experiment_id)
+        log = parse_charger(raw)
     except HopstudyError as exc:
         return raw, exc
+    _ = log.phases_table, log.records_table  # made here, beside the writer that stores them
+    return raw, log
 
 
 class ReadAhead:
-    """Pot and charger logs read and parsed in a second thread a few files ahead of the one being stored.
-    At most AHEAD files wait in memory. `take` is called once per job, in the jobs' order."""
+    """Pot and charger logs read and parsed in WORKERS threads a few files ahead of the one being stored
+    (two: whenever the writer waits for a log, a second parse uses that core). At most AHEAD files wait
+    in memory. `take` is called once per job, in the jobs' order, and gives them in that order."""
 
-    AHEAD = 2
+    AHEAD = 4
+    WORKERS = 2
     KINDS = ("pot", "charger")
 
     def __init__(self, jobs: list[tuple[Path, str]], experiment_id: str | None, stored: dict[str, str] | None):
@@ -87,7 +94,7 @@ class ReadAhead:
         self.stored = stored or {}
         self.futures: list[Future] = []
         self.submitted = 0
-        self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="hopstudy-read") if self.queue else None
+        self.pool = ThreadPoolExecutor(max_workers=self.WORKERS, thread_name_prefix="hopstudy-read") if self.queue else None
         self._fill()
 
     @classmethod
