@@ -359,3 +359,31 @@ def test_without_keep_going_the_logs_before_a_bad_one_in_its_group_stay_stored(t
             str(p.resolve()) for p in logs[:3]]
         assert wh.con.execute("SELECT count(*) FROM pot_samples").fetchone()[0] == sum(
             wh.con.execute("SELECT n_samples FROM pot_logs").fetchnumpy()["n_samples"])
+
+
+def test_a_group_looks_up_the_logs_stored_before_it_in_the_same_group(tmp_path):
+    """Rows of a group's new files are written at the group's end; a file that must look up what the
+    warehouse holds (the same bytes under a second path, a second pot log of one experiment) sees the
+    files before it in its group as stored."""
+    logs = _folder_of_logs(tmp_path / "raw", 4)
+    copy = tmp_path / "raw" / "z" / "D01-E01.pot"
+    copy.parent.mkdir()
+    copy.write_bytes(logs[0].read_bytes())
+    with Warehouse.open(tmp_path / "w.duckdb") as wh:
+        rep = ingest_paths(wh, [tmp_path / "raw"])
+        assert rep.ingested == tuple(str(p.resolve()) for p in logs + [copy])
+        rows = wh.con.execute("SELECT path, version, status FROM raw_files ORDER BY raw_file_id").fetchall()
+        assert rows == [(str(p.resolve()), 1, "current") for p in logs + [copy]]
+        assert wh.con.execute("SELECT count(*), count(DISTINCT source_sha256) FROM pot_logs").fetchone() == (4, 4)
+        assert wh.con.execute("SELECT count(*) FROM pot_samples").fetchone()[0] == sum(
+            wh.con.execute("SELECT n_samples FROM pot_logs").fetchnumpy()["n_samples"])
+    other = tmp_path / "raw" / "y" / "D01-E02.pot"
+    other.parent.mkdir()
+    write_pot_log(other, "D01-E02", apex_com_m=parametric_apex_com_m(5, 1), seed=99, duration_s=45.0)
+    with Warehouse.open(tmp_path / "w2.duckdb") as wh:
+        rep = ingest_paths(wh, [tmp_path / "raw"], keep_going=True)
+        assert [r.path for r in rep.refused] == [str(other.resolve())]
+        assert rep.refused[0].reasons[0] == (
+            f"{other.resolve()}: experiment D01-E02 already has pot log {logs[1].resolve()}; to replace it, put the"
+            f" new bytes at {logs[1].resolve()} and ingest that (a new version)")
+        assert set(rep.ingested) == {str(p.resolve()) for p in logs + [copy]}
