@@ -293,12 +293,10 @@ class ChargeLog:
 
     @cached_property
     def phases_table(self) -> pa.Table:
-        """`phases_frame` as Arrow in PHASE_SCHEMA (made in the read-ahead thread, beside the writer)."""
-        frame = self.phases_frame()
-        if frame.empty:
-            return PHASE_SCHEMA.empty_table()
-        return pa.Table.from_pandas(frame[PHASE_SCHEMA.names], schema=PHASE_SCHEMA,
-                                    preserve_index=False).replace_schema_metadata(None)
+        """`phases_frame` as Arrow in PHASE_SCHEMA (NaN and None missing alike, as in the frame)."""
+        columns = list(zip(*self._phase_rows())) or [()] * len(PHASE_SCHEMA)
+        return pa.table([pa.array(c, f.type, from_pandas=True) for c, f in zip(columns, PHASE_SCHEMA)],
+                        schema=PHASE_SCHEMA)
 
     @cached_property
     def records_table(self) -> pa.Table | None:
@@ -308,14 +306,16 @@ class ChargeLog:
         return pa.Table.from_pandas(self.records[RECORD_SCHEMA.names], schema=RECORD_SCHEMA,
                                     preserve_index=False).replace_schema_metadata(None)
 
-    def phases_frame(self) -> pd.DataFrame:
-        """One row per phase of every run (what `charge_phases` stores)."""
-        import pandas as pd
-        rows = [(r.index, p.index, p.mode, p.kind, p.first_line, p.last_line, p.start_line, p.n_records,
+    def _phase_rows(self) -> list[tuple]:
+        return [(r.index, p.index, p.mode, p.kind, p.first_line, p.last_line, p.start_line, p.n_records,
                  p.start_time_s, p.end_time_s, p.first_count_mah, p.start_mah, p.end_mah, p.integrated_mah,
                  p.restarted, p.end_voltage_v)
                 for r in self.runs for p in r.phases]
-        frame = pd.DataFrame(rows, columns=list(PHASE_COLUMNS))
+
+    def phases_frame(self) -> pd.DataFrame:
+        """One row per phase of every run (what `charge_phases` stores)."""
+        import pandas as pd
+        frame = pd.DataFrame(self._phase_rows(), columns=list(PHASE_COLUMNS))
         frame["mode"] = frame["mode"].astype("Int32")
         return frame
 
