@@ -29,6 +29,14 @@ def _arrow(values, kind: pa.DataType | None = None) -> pa.Array:
         out = pa.array(values.tolist() if isinstance(values, np.ndarray) else list(values))
     return out if kind is None or out.type == kind else out.cast(kind)
 
+
+def _repeated(text: str, n: int) -> pa.Array:
+    """`text` n times as an Arrow string column (from its buffers: `pa.array` would import pandas)."""
+    data = text.encode()
+    offsets = np.arange(n + 1, dtype=np.int32) * len(data)
+    return pa.Array.from_buffers(pa.string(), n, [None, pa.py_buffer(offsets), pa.py_buffer(data * n)])
+
+
 if TYPE_CHECKING:
     from hopstudy.ingest.stringpot import PotLog
 
@@ -269,7 +277,7 @@ def _insert_damaged(wh: Warehouse, parts: list[tuple[str, pa.Table]]) -> None:
     parts = [(sha256, t) for sha256, t in parts if t.num_rows]
     if not parts:
         return
-    rows = pa.concat_tables([t.append_column("sha256", pa.array([sha256] * t.num_rows, pa.string()))
+    rows = pa.concat_tables([t.append_column("sha256", _repeated(sha256, t.num_rows))
                              for sha256, t in parts])
     with wh.registered("_damaged", rows) as con:
         con.execute("INSERT INTO damaged_lines SELECT sha256, line_no, reason, excerpt FROM _damaged")
@@ -382,7 +390,7 @@ def _pot_segments(sha256: str, pot: PotLog) -> pa.Table:
     n_seg = pot.segment_offset_s.size if pot.n_samples else 0
     firsts = np.searchsorted(pot.segment, np.arange(n_seg))
     return pa.table({
-        "source_sha256": pa.array([sha256] * n_seg, pa.string()),
+        "source_sha256": _repeated(sha256, n_seg),
         "segment": _arrow(np.arange(n_seg, dtype=np.int32)),
         "offset_s": _arrow(np.asarray(pot.segment_offset_s[:n_seg], np.float64)),
         "first_line_no": _arrow(np.asarray(pot.line_no[firsts] if n_seg else np.array([], np.int32), np.int32)),
@@ -392,7 +400,7 @@ def _pot_segments(sha256: str, pot: PotLog) -> pa.Table:
 
 def _pot_gaps(sha256: str, pot: PotLog) -> pa.Table:
     return pa.table({
-        "source_sha256": pa.array([sha256] * pot.gap_segment.size, pa.string()),
+        "source_sha256": _repeated(sha256, pot.gap_segment.size),
         "segment": _arrow(pot.gap_segment, pa.int32()), "t_before_s": _arrow(pot.gap_t_before_s, pa.float64()),
         "t_after_s": _arrow(pot.gap_t_after_s, pa.float64()),
         "missing_packets": _arrow(pot.gap_missing_packets, pa.int64()),
@@ -494,7 +502,7 @@ def _insert_keyed(wh: Warehouse, table: str, parts: list[tuple[str, pa.Table | N
     if not parts:
         return
     names = parts[0][1].schema.names
-    rows = pa.concat_tables([t.append_column("source_sha256", pa.array([sha256] * t.num_rows, pa.string()))
+    rows = pa.concat_tables([t.append_column("source_sha256", _repeated(sha256, t.num_rows))
                              for sha256, t in parts])
     with wh.registered("_keyed_rows", rows) as con:
         con.execute(f"INSERT INTO {table} (source_sha256, {', '.join(names)})"
