@@ -905,7 +905,8 @@ _GROUP_FILES = 8
 
 def _ingest_group(ctx: _Context, files: list[tuple[Path, str]], ahead: ReadAhead, attempt) -> None:
     """Pot and charger logs (read ahead) stored in one transaction, so a study pays one commit per
-    group rather than per file. Any error rolls the whole group back, and its files are then ingested
+    group rather than per file; the rows of its files new to the warehouse are gathered and written at
+    its end, one INSERT per table. Any error rolls the whole group back, and its files are then ingested
     one by one as usual: each is still stored whole or not at all, with its own error or refusal."""
     if len(files) < 2:
         for p, k in files:
