@@ -77,16 +77,26 @@ def _holder(path: Path) -> bool:
     return False
 
 
+def _refuse_existing(path: Path) -> None:
+    if _holder(path):
+        raise HopstudyError(f"{path}: another `hopstudy record` is writing this file; stop that one first"
+                            " or give another --out") from None
+    raise HopstudyError(f"{path}: already exists; raw files are never overwritten (give another --out)") from None
+
+
+def check_output(path: Path) -> None:
+    """Refuse an output that exists before the port is opened: opening a board's port resets many boards."""
+    if os.path.lexists(path):
+        _refuse_existing(path)
+
+
 def create_output(path: Path) -> int:
     """A new output file, locked for this recording (raw files are never overwritten)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     try:
         fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_APPEND, 0o644)
     except FileExistsError:
-        if _holder(path):
-            raise HopstudyError(f"{path}: another `hopstudy record` is writing this file; stop that one first"
-                                " or give another --out") from None
-        raise HopstudyError(f"{path}: already exists; raw files are never overwritten (give another --out)") from None
+        _refuse_existing(path)
     except OSError as exc:
         raise HopstudyError(f"{path}: cannot create the output ({exc.strerror})") from None
     fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -148,6 +158,7 @@ def record_stream(stream: Stream, port: str, baud: int, out_path: Path, *, max_s
     file re-read) at most every `analyse_every_s`, less often when that takes longer than a tenth of it."""
     import serial
 
+    check_output(out_path)
     ser = open_port(port, baud)
     try:
         fd = create_output(out_path)
