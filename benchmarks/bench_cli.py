@@ -4,7 +4,8 @@
     python benchmarks/bench_cli.py --repeat 3 --loop-repeat 0   # quicker; skip the slow Python loop
 
 Every figure is a fresh `python -m hopstudy ...` process from start to exit (imports, opening the
-warehouse, the work, printing), best of --repeat, beside a baseline process measured in the same run:
+warehouse, the work, printing), best of --repeat, beside a baseline process measured in the same run,
+with bytecode caches written as Python writes them by default (PYTHONDONTWRITEBYTECODE is dropped):
 
 - `--help`, `status`, `sql`: a process of Python + DuckDB opening the same warehouse read-only and
   counting a table. Targets: --help <= 2.5x, status <= 3x, sql <= 2.5x.
@@ -28,7 +29,11 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PROTOCOL = ROOT / "protocols" / "roberts-koditschek-2021.toml"
-ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "tests")])}
+# Python's default of writing bytecode caches, as on a lab's machine: with PYTHONDONTWRITEBYTECODE set
+# (some shells and containers set it) every hopstudy module would be compiled again at each start, while
+# the baselines' libraries in site-packages were compiled once by pip.
+ENV = {**{k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"},
+       "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "tests")])}
 COUNT = ("import sys, duckdb\n"
          "con = duckdb.connect(sys.argv[1], read_only=True)\n"
          "print(con.execute('SELECT count(*) FROM experiments').fetchone()[0])\n")
