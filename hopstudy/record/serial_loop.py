@@ -109,6 +109,19 @@ def _write_all(fd: int, data: bytes) -> None:
         view = view[os.write(fd, view):]
 
 
+def _read(ser) -> bytes:
+    """What is waiting at the port (at least one byte, or nothing after the read timeout)."""
+    return ser.read(max(1, min(ser.in_waiting, READ_MAX)))
+
+
+def _keep(stream: Stream, fd: int, data: bytes, t_s: float) -> int:
+    """`data` through the stream into the file; the bytes written."""
+    out = stream.feed(data, t_s)
+    if out:
+        _write_all(fd, out)
+    return len(out)
+
+
 def _drain(ser, stream: Stream, fd: int, start: float, clock: Callable[[], float]) -> int:
     """On a stop, the bytes already at the port are kept: read until the line is quiet for one read
     timeout (or `DRAIN_MAX_S` pass, for a board that keeps streaming). The bytes written."""
@@ -118,15 +131,12 @@ def _drain(ser, stream: Stream, fd: int, start: float, clock: Callable[[], float
     until = clock() + DRAIN_MAX_S
     while clock() < until:
         try:
-            data = ser.read(max(1, min(ser.in_waiting, READ_MAX)))
+            data = _read(ser)
         except (serial.SerialException, OSError):
             break
         if not data:
             break
-        out = stream.feed(data, clock() - start)
-        if out:
-            _write_all(fd, out)
-            written += len(out)
+        written += _keep(stream, fd, data, clock() - start)
     return written
 
 
@@ -174,16 +184,13 @@ def record_stream(stream: Stream, port: str, baud: int, out_path: Path, *, max_s
         with _Stopper() as stopper:
             while True:
                 try:
-                    data = ser.read(max(1, min(ser.in_waiting, READ_MAX)))
+                    data = _read(ser)
                 except (serial.SerialException, OSError) as exc:
                     reason, detail = "port_gone", f"{port} went away ({exc}); cable pulled or board off?"
                     break
                 now = clock()
                 if data:
-                    out = stream.feed(data, now - start)
-                    if out:
-                        _write_all(fd, out)
-                        written += len(out)
+                    written += _keep(stream, fd, data, now - start)
                 if now - last_sync >= FSYNC_EVERY_S:
                     os.fsync(fd)
                     last_sync = now
