@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable, Mapping
+from concurrent.futures import Future
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -94,34 +95,24 @@ def store_results(wh: Warehouse, results: pd.DataFrame, run_id: str, sweep_name:
                                     simulator_version=SIMULATOR_VERSION)
 
 
-class _Running:
-    """fn(*args) on a thread of its own (the kernel releases the GIL): `result()` waits for it."""
+def _on_thread(fn: Callable[..., Any], *args: Any) -> Future:
+    """fn(*args) on a daemon thread of its own (the kernel releases the GIL), as a Future."""
+    future: Future = Future()
 
-    def __init__(self, fn: Callable[..., Any], *args: Any):
-        self._value: Any = None
-        self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._run, args=(fn, args), name="hopstudy-sweep", daemon=True)
-        self._thread.start()
-
-    def _run(self, fn: Callable[..., Any], args: tuple) -> None:
+    def run() -> None:
         try:
-            self._value = fn(*args)
+            future.set_result(fn(*args))
         except BaseException as exc:  # noqa: BLE001 (handed to the caller of result())
-            self._error = exc
+            future.set_exception(exc)
 
-    def result(self) -> Any:
-        self._thread.join()
-        if self._error is not None:
-            raise self._error
-        return self._value
+    threading.Thread(target=run, name="hopstudy-sweep", daemon=True).start()
+    return future
 
 
-class _Done:
-    def __init__(self, value: Any):
-        self._value = value
-
-    def result(self) -> Any:
-        return self._value
+def _done(value: Any) -> Future:
+    future: Future = Future()
+    future.set_result(value)
+    return future
 
 
 @dataclass(frozen=True)
@@ -132,7 +123,7 @@ class PendingSweep:
     mode: str
     plain: gridfile.PlainGrid | None
     inputs: np.ndarray | None
-    running: _Running | _Done
+    running: Future
 
 
 def start_sweep(grid: str | Path | pd.DataFrame, mode: str = "paper", dask_address: str | None = None,
@@ -145,13 +136,13 @@ def start_sweep(grid: str | Path | pd.DataFrame, mode: str = "paper", dask_addre
         table, name = resolve_grid(grid)
         is_published(mode)
         results = run_sweep(table, mode=mode, dask_address=dask_address, progress=progress, detail=True)
-        return PendingSweep(name, mode, None, None, _Done(results))
+        return PendingSweep(name, mode, None, None, _done(results))
     is_published(mode)
     inputs = validate_rows(plain.columns, plain.records(), plain.source)
     if dask_address:
-        running: _Running | _Done = _Done(simulate_inputs(inputs, mode, dask_address, progress, True))
+        running = _done(simulate_inputs(inputs, mode, dask_address, progress, True))
     else:
-        running = _Running(simulate_inputs, inputs, mode, None, progress, True)
+        running = _on_thread(simulate_inputs, inputs, mode, None, progress, True)
     return PendingSweep(Path(grid).stem, mode, plain, inputs, running)
 
 
