@@ -86,12 +86,18 @@ def resolve_grid(grid: str | Path | pd.DataFrame) -> tuple[pd.DataFrame, str]:
     return read_grid(path), path.stem
 
 
-def store_results(wh: Warehouse, results: pd.DataFrame, run_id: str, sweep_name: str, mode: str) -> int:
-    """Store simulated points (run_sweep output with detail, optionally with condition_id) as one run."""
+def store_results(wh: Warehouse, results: pd.DataFrame | Mapping[str, np.ndarray], run_id: str, sweep_name: str,
+                  mode: str, inputs: np.ndarray | None = None) -> int:
+    """Store simulated points (run_sweep output with detail, optionally with condition_id) as one run;
+    `results` may be columns (names to arrays) when `inputs`, their validated simulator inputs
+    (n x IN_FIELDS, validate_rows), are given."""
     from hopstudy.store import sim_sql
 
-    inputs = validate_grid(results, source=f"predictions of {sweep_name}")
-    return sim_sql.save_predictions(wh, results, inputs, run_id=run_id, sweep_name=sweep_name, mode=mode,
+    if inputs is None:
+        table: Any = validate_grid(results, source=f"predictions of {sweep_name}")
+    else:
+        table = dict(zip(layout.IN_FIELDS, inputs.T, strict=True))
+    return sim_sql.save_predictions(wh, results, table, run_id=run_id, sweep_name=sweep_name, mode=mode,
                                     simulator_version=SIMULATOR_VERSION)
 
 
@@ -153,8 +159,6 @@ def sweep_file(wh: Warehouse | None, grid: str | Path | pd.DataFrame | PendingSw
     results CSV (if `out_path`) and store them in the `predictions` table (if `wh`). `grid` may be a
     sweep start_sweep started (its mode and Dask address are then the start's): the command starts it
     before it opens the warehouse. For a plain grid file the CSV has the bytes pandas' to_csv writes."""
-    from hopstudy.store import sim_sql
-
     pending = grid if isinstance(grid, PendingSweep) else start_sweep(grid, mode, dask_address, progress)
     results = pending.running.result()
     if pending.plain is None:
@@ -164,12 +168,8 @@ def sweep_file(wh: Warehouse | None, grid: str | Path | pd.DataFrame | PendingSw
         contract = {name: values for name, values in results.items() if name not in DETAIL_COLUMNS}
     run_id = new_run_id("sweep")
     name = sweep_name or pending.name
-    if wh is not None and pending.plain is None:
-        store_results(wh, results, run_id, name, pending.mode)
-    elif wh is not None:
-        inputs = dict(zip(layout.IN_FIELDS, pending.inputs.T, strict=True))
-        sim_sql.save_predictions(wh, results, inputs, run_id=run_id, sweep_name=name, mode=pending.mode,
-                                 simulator_version=SIMULATOR_VERSION)
+    if wh is not None:
+        store_results(wh, results, run_id, name, pending.mode, pending.inputs)
     written = None
     if out_path is not None:
         written = Path(out_path)
