@@ -80,10 +80,14 @@ def resolve_grid(grid: str | Path | pd.DataFrame) -> tuple[pd.DataFrame, str]:
     returns (grid, sweep name)."""
     if not isinstance(grid, (str, Path)):
         return grid, str(grid.attrs.get("source", "grid"))
-    path = Path(grid)
-    if not path.exists() and str(grid) in NAMED_GRIDS:
+    if _is_named(grid):
         return NAMED_GRIDS[str(grid)](), str(grid)
-    return read_grid(path), path.stem
+    return read_grid(Path(grid)), Path(grid).stem
+
+
+def _is_named(grid: str | Path) -> bool:
+    """`grid` is a built-in grid's name (and no file of that name exists)."""
+    return not Path(grid).exists() and str(grid) in NAMED_GRIDS
 
 
 def store_results(wh: Warehouse, results: pd.DataFrame | Mapping[str, np.ndarray], run_id: str, sweep_name: str,
@@ -184,12 +188,9 @@ def sweep_file(wh: Warehouse | None, grid: str | Path | pd.DataFrame | PendingSw
 
 def _plain_grid(grid) -> gridfile.PlainGrid | None:
     """`grid` read by the csv module when it names a plain grid file (not a built-in grid's name)."""
-    if not isinstance(grid, (str, Path)):
+    if not isinstance(grid, (str, Path)) or _is_named(grid):
         return None
-    path = Path(grid)
-    if not path.exists() and str(grid) in NAMED_GRIDS:
-        return None
-    return gridfile.read_plain_grid(path)
+    return gridfile.read_plain_grid(Path(grid))
 
 
 def predict_protocol(wh: Warehouse | None, protocol, mode: str = "paper", progress: bool = False,
