@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable, Mapping
+from concurrent.futures import Future
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -79,49 +80,49 @@ def resolve_grid(grid: str | Path | pd.DataFrame) -> tuple[pd.DataFrame, str]:
     returns (grid, sweep name)."""
     if not isinstance(grid, (str, Path)):
         return grid, str(grid.attrs.get("source", "grid"))
-    path = Path(grid)
-    if not path.exists() and str(grid) in NAMED_GRIDS:
+    if _is_named(grid):
         return NAMED_GRIDS[str(grid)](), str(grid)
-    return read_grid(path), path.stem
+    return read_grid(Path(grid)), Path(grid).stem
 
 
-def store_results(wh: Warehouse, results: pd.DataFrame, run_id: str, sweep_name: str, mode: str) -> int:
-    """Store simulated points (run_sweep output with detail, optionally with condition_id) as one run."""
+def _is_named(grid: str | Path) -> bool:
+    """`grid` is a built-in grid's name (and no file of that name exists)."""
+    return not Path(grid).exists() and str(grid) in NAMED_GRIDS
+
+
+def store_results(wh: Warehouse, results: pd.DataFrame | Mapping[str, np.ndarray], run_id: str, sweep_name: str,
+                  mode: str, inputs: np.ndarray | None = None) -> int:
+    """Store simulated points (run_sweep output with detail, optionally with condition_id) as one run;
+    `results` may be columns (names to arrays) when `inputs`, their validated simulator inputs
+    (n x IN_FIELDS, validate_rows), are given."""
     from hopstudy.store import sim_sql
 
-    inputs = validate_grid(results, source=f"predictions of {sweep_name}")
-    return sim_sql.save_predictions(wh, results, inputs, run_id=run_id, sweep_name=sweep_name, mode=mode,
+    if inputs is None:
+        table: Any = validate_grid(results, source=f"predictions of {sweep_name}")
+    else:
+        table = dict(zip(layout.IN_FIELDS, inputs.T, strict=True))
+    return sim_sql.save_predictions(wh, results, table, run_id=run_id, sweep_name=sweep_name, mode=mode,
                                     simulator_version=SIMULATOR_VERSION)
 
 
-class _Running:
-    """fn(*args) on a thread of its own (the kernel releases the GIL): `result()` waits for it."""
+def _on_thread(fn: Callable[..., Any], *args: Any) -> Future:
+    """fn(*args) on a daemon thread of its own (the kernel releases the GIL), as a Future."""
+    future: Future = Future()
 
-    def __init__(self, fn: Callable[..., Any], *args: Any):
-        self._value: Any = None
-        self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._run, args=(fn, args), name="hopstudy-sweep", daemon=True)
-        self._thread.start()
-
-    def _run(self, fn: Callable[..., Any], args: tuple) -> None:
+    def run() -> None:
         try:
-            self._value = fn(*args)
+            future.set_result(fn(*args))
         except BaseException as exc:  # noqa: BLE001 (handed to the caller of result())
-            self._error = exc
+            future.set_exception(exc)
 
-    def result(self) -> Any:
-        self._thread.join()
-        if self._error is not None:
-            raise self._error
-        return self._value
+    threading.Thread(target=run, name="hopstudy-sweep", daemon=True).start()
+    return future
 
 
-class _Done:
-    def __init__(self, value: Any):
-        self._value = value
-
-    def result(self) -> Any:
-        return self._value
+def _done(value: Any) -> Future:
+    future: Future = Future()
+    future.set_result(value)
+    return future
 
 
 @dataclass(frozen=True)
@@ -132,7 +133,7 @@ class PendingSweep:
     mode: str
     plain: gridfile.PlainGrid | None
     inputs: np.ndarray | None
-    running: _Running | _Done
+    running: Future
 
 
 def start_sweep(grid: str | Path | pd.DataFrame, mode: str = "paper", dask_address: str | None = None,
@@ -145,13 +146,13 @@ def start_sweep(grid: str | Path | pd.DataFrame, mode: str = "paper", dask_addre
         table, name = resolve_grid(grid)
         is_published(mode)
         results = run_sweep(table, mode=mode, dask_address=dask_address, progress=progress, detail=True)
-        return PendingSweep(name, mode, None, None, _Done(results))
+        return PendingSweep(name, mode, None, None, _done(results))
     is_published(mode)
     inputs = validate_rows(plain.columns, plain.records(), plain.source)
     if dask_address:
-        running: _Running | _Done = _Done(simulate_inputs(inputs, mode, dask_address, progress, True))
+        running = _done(simulate_inputs(inputs, mode, dask_address, progress, True))
     else:
-        running = _Running(simulate_inputs, inputs, mode, None, progress, True)
+        running = _on_thread(simulate_inputs, inputs, mode, None, progress, True)
     return PendingSweep(Path(grid).stem, mode, plain, inputs, running)
 
 
@@ -162,8 +163,6 @@ def sweep_file(wh: Warehouse | None, grid: str | Path | pd.DataFrame | PendingSw
     results CSV (if `out_path`) and store them in the `predictions` table (if `wh`). `grid` may be a
     sweep start_sweep started (its mode and Dask address are then the start's): the command starts it
     before it opens the warehouse. For a plain grid file the CSV has the bytes pandas' to_csv writes."""
-    from hopstudy.store import sim_sql
-
     pending = grid if isinstance(grid, PendingSweep) else start_sweep(grid, mode, dask_address, progress)
     results = pending.running.result()
     if pending.plain is None:
@@ -173,12 +172,8 @@ def sweep_file(wh: Warehouse | None, grid: str | Path | pd.DataFrame | PendingSw
         contract = {name: values for name, values in results.items() if name not in DETAIL_COLUMNS}
     run_id = new_run_id("sweep")
     name = sweep_name or pending.name
-    if wh is not None and pending.plain is None:
-        store_results(wh, results, run_id, name, pending.mode)
-    elif wh is not None:
-        inputs = dict(zip(layout.IN_FIELDS, pending.inputs.T, strict=True))
-        sim_sql.save_predictions(wh, results, inputs, run_id=run_id, sweep_name=name, mode=pending.mode,
-                                 simulator_version=SIMULATOR_VERSION)
+    if wh is not None:
+        store_results(wh, results, run_id, name, pending.mode, pending.inputs)
     written = None
     if out_path is not None:
         written = Path(out_path)
@@ -193,12 +188,9 @@ def sweep_file(wh: Warehouse | None, grid: str | Path | pd.DataFrame | PendingSw
 
 def _plain_grid(grid) -> gridfile.PlainGrid | None:
     """`grid` read by the csv module when it names a plain grid file (not a built-in grid's name)."""
-    if not isinstance(grid, (str, Path)):
+    if not isinstance(grid, (str, Path)) or _is_named(grid):
         return None
-    path = Path(grid)
-    if not path.exists() and str(grid) in NAMED_GRIDS:
-        return None
-    return gridfile.read_plain_grid(path)
+    return gridfile.read_plain_grid(Path(grid))
 
 
 def predict_protocol(wh: Warehouse | None, protocol, mode: str = "paper", progress: bool = False,
