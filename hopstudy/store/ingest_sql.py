@@ -263,24 +263,13 @@ def _damaged_table(line_no, reason, excerpt) -> pa.Table:
 
 
 def insert_damaged(wh: Warehouse, sha256: str, line_no: np.ndarray, reason: list[str] | np.ndarray,
-                   excerpt: list[str], new: bool = False) -> None:
-    """Damaged lines of one file; skipped when that file's lines are already recorded (never, for bytes
-    `new` to the warehouse)."""
+                   excerpt: list[str]) -> None:
+    """Damaged lines of one file; skipped when that file's lines are already recorded."""
     if len(line_no) == 0:
         return
-    if not new and wh.con.execute("SELECT 1 FROM damaged_lines WHERE sha256 = ? LIMIT 1", [sha256]).fetchone():
+    if wh.con.execute("SELECT 1 FROM damaged_lines WHERE sha256 = ? LIMIT 1", [sha256]).fetchone():
         return
-    _insert_damaged(wh, [(sha256, _damaged_table(line_no, reason, excerpt))])
-
-
-def _insert_damaged(wh: Warehouse, parts: list[tuple[str, pa.Table]]) -> None:
-    parts = [(sha256, t) for sha256, t in parts if t.num_rows]
-    if not parts:
-        return
-    rows = pa.concat_tables([t.append_column("sha256", _repeated(sha256, t.num_rows))
-                             for sha256, t in parts])
-    with wh.registered("_damaged", rows) as con:
-        con.execute("INSERT INTO damaged_lines SELECT sha256, line_no, reason, excerpt FROM _damaged")
+    _insert_keyed(wh, "damaged_lines", [(sha256, _damaged_table(line_no, reason, excerpt))], key="sha256")
 
 
 @dataclass
@@ -310,19 +299,16 @@ class NewFiles:
 
     def charge(self, sha256: str, path: str, charge: dict, phases: pa.Table, records: pa.Table | None) -> None:
         """A charger log's summary (as `insert_charge`), phases and records (as Arrow)."""
-        self.charges.append([sha256, path] + [charge[c] for c in _CHARGE_COLUMNS])
+        self.charges.append(_charge_row(sha256, path, charge))
         self.phases.append((sha256, phases))
         self.records.append((sha256, records))
 
     def write(self, wh: Warehouse) -> None:
         """Every row gathered, then nothing is held any more."""
         _insert_raw_files(wh, self.raw_files)
-        _insert_damaged(wh, self.damaged)
+        _insert_keyed(wh, "damaged_lines", self.damaged, key="sha256")
         _insert_pot_logs(wh, self.pot_logs)
-        if self.charges:
-            wh.con.execute(f"INSERT INTO charges (source_sha256, path, {', '.join(_CHARGE_COLUMNS)}) VALUES"
-                           f" {_values_sql(len(self.charges), len(_CHARGE_COLUMNS) + 2)}",
-                           [v for row in self.charges for v in row])
+        _insert_charges(wh, self.charges)
         _insert_keyed(wh, "charge_phases", self.phases)
         _insert_keyed(wh, "charger_records", self.records)
         self.__init__()
@@ -448,17 +434,24 @@ _CHARGE_COLUMNS = ("format", "model", "channel", "cell_slots", "n_records", "n_r
                    "counter_mah", "integrated_mah", "flag_reason", "discharge_evidence")
 
 
-def insert_charge(wh: Warehouse, sha256: str, path: str, charge: dict, new: bool = False) -> None:
+def insert_charge(wh: Warehouse, sha256: str, path: str, charge: dict) -> None:
     """One charger log's summary with its cross-check (its records go to `charger_records`, its phases to
     `charge_phases`)."""
-    if not new and wh.con.execute("SELECT 1 FROM charges WHERE source_sha256 = ? AND path = ? AND status = 'current'",
+    if wh.con.execute("SELECT 1 FROM charges WHERE source_sha256 = ? AND path = ? AND status = 'current'",
                       [sha256, path]).fetchone():
         return
-    wh.con.execute(
-        f"INSERT INTO charges (source_sha256, path, {', '.join(_CHARGE_COLUMNS)})"
-        f" VALUES ({_values_sql(1, len(_CHARGE_COLUMNS) + 2)[1:-1]})",
-        [sha256, path] + [charge[c] for c in _CHARGE_COLUMNS],
-    )
+    _insert_charges(wh, [_charge_row(sha256, path, charge)])
+
+
+def _charge_row(sha256: str, path: str, charge: dict) -> list:
+    return [sha256, path] + [charge[c] for c in _CHARGE_COLUMNS]
+
+
+def _insert_charges(wh: Warehouse, rows: list[list]) -> None:
+    """Charger-log summaries (`_charge_row` each), one INSERT."""
+    if rows:
+        wh.con.execute(f"INSERT INTO charges (source_sha256, path, {', '.join(_CHARGE_COLUMNS)}) VALUES"
+                       f" {_values_sql(len(rows), len(_CHARGE_COLUMNS) + 2)}", [v for row in rows for v in row])
 
 
 def add_charge_flag(wh: Warehouse, sha256: str, reason: str) -> None:
@@ -477,36 +470,36 @@ def current_charge_flags(wh: Warehouse, shas: list[str]) -> pd.DataFrame:
         " WHERE charger_sha256 IN (SELECT unnest(?::TEXT[])) ORDER BY path", [list(shas)])
 
 
-def insert_charge_phases(wh: Warehouse, sha256: str, phases: pa.Table, new: bool = False) -> None:
+def insert_charge_phases(wh: Warehouse, sha256: str, phases: pa.Table) -> None:
     """The phases of one charger log (Arrow, one INSERT); bytes already stored are made current again."""
-    if not new and wh.con.execute("SELECT 1 FROM charge_phases WHERE source_sha256 = ? LIMIT 1", [sha256]).fetchone():
+    if wh.con.execute("SELECT 1 FROM charge_phases WHERE source_sha256 = ? LIMIT 1", [sha256]).fetchone():
         wh.con.execute("UPDATE charge_phases SET status = 'current' WHERE source_sha256 = ? AND status <> 'current'",
                        [sha256])
         return
     _insert_keyed(wh, "charge_phases", [(sha256, phases)])
 
 
-def insert_charger_records(wh: Warehouse, sha256: str, records: pa.Table | None, new: bool = False) -> None:
+def insert_charger_records(wh: Warehouse, sha256: str, records: pa.Table | None) -> None:
     """Every good record of one charger log (Arrow, one INSERT); bytes already stored are made current again."""
-    if not new and wh.con.execute("SELECT 1 FROM charger_records WHERE source_sha256 = ? LIMIT 1", [sha256]).fetchone():
+    if wh.con.execute("SELECT 1 FROM charger_records WHERE source_sha256 = ? LIMIT 1", [sha256]).fetchone():
         wh.con.execute("UPDATE charger_records SET status = 'current' WHERE source_sha256 = ? AND status <> 'current'",
                        [sha256])
         return
     _insert_keyed(wh, "charger_records", [(sha256, records)])
 
 
-def _insert_keyed(wh: Warehouse, table: str, parts: list[tuple[str, pa.Table | None]]) -> None:
-    """Rows of several files into `table` (one INSERT), each file's rows keyed by its SHA-256 in
-    `source_sha256`, in the order given; the Arrow tables' columns are the table's columns by name."""
+def _insert_keyed(wh: Warehouse, table: str, parts: list[tuple[str, pa.Table | None]],
+                  key: str = "source_sha256") -> None:
+    """Rows of several files into `table` (one INSERT), each file's rows keyed by its SHA-256 in column
+    `key`, in the order given; the Arrow tables' columns are the table's columns by name."""
     parts = [(sha256, t) for sha256, t in parts if t is not None and t.num_rows]
     if not parts:
         return
     names = parts[0][1].schema.names
-    rows = pa.concat_tables([t.append_column("source_sha256", _repeated(sha256, t.num_rows))
-                             for sha256, t in parts])
+    rows = pa.concat_tables([t.append_column(key, _repeated(sha256, t.num_rows)) for sha256, t in parts])
     with wh.registered("_keyed_rows", rows) as con:
-        con.execute(f"INSERT INTO {table} (source_sha256, {', '.join(names)})"
-                    f" SELECT source_sha256, {', '.join(names)} FROM _keyed_rows")
+        con.execute(f"INSERT INTO {table} ({key}, {', '.join(names)}) SELECT {key}, {', '.join(names)}"
+                    " FROM _keyed_rows")
 
 
 def insert_passive(wh: Warehouse, sha256: str, path: str, fit: dict, points: pd.DataFrame) -> int:
