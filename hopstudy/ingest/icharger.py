@@ -293,8 +293,13 @@ class ChargeLog:
 
     @cached_property
     def phases_table(self) -> pa.Table:
-        """`phases_frame` as Arrow in PHASE_SCHEMA (NaN and None missing alike, as in the frame)."""
-        columns = list(zip(*self._phase_rows())) or [()] * len(PHASE_SCHEMA)
+        """One row per phase of every run (what `charge_phases` stores), as Arrow in PHASE_SCHEMA (NaN and
+        None both missing)."""
+        rows = [(r.index, p.index, p.mode, p.kind, p.first_line, p.last_line, p.start_line, p.n_records,
+                 p.start_time_s, p.end_time_s, p.first_count_mah, p.start_mah, p.end_mah, p.integrated_mah,
+                 p.restarted, p.end_voltage_v)
+                for r in self.runs for p in r.phases]
+        columns = list(zip(*rows)) or [()] * len(PHASE_SCHEMA)
         return pa.table([pa.array(c, f.type, from_pandas=True) for c, f in zip(columns, PHASE_SCHEMA)],
                         schema=PHASE_SCHEMA)
 
@@ -306,26 +311,8 @@ class ChargeLog:
         return pa.Table.from_pandas(self.records[RECORD_SCHEMA.names], schema=RECORD_SCHEMA,
                                     preserve_index=False).replace_schema_metadata(None)
 
-    def _phase_rows(self) -> list[tuple]:
-        return [(r.index, p.index, p.mode, p.kind, p.first_line, p.last_line, p.start_line, p.n_records,
-                 p.start_time_s, p.end_time_s, p.first_count_mah, p.start_mah, p.end_mah, p.integrated_mah,
-                 p.restarted, p.end_voltage_v)
-                for r in self.runs for p in r.phases]
-
-    def phases_frame(self) -> pd.DataFrame:
-        """One row per phase of every run (what `charge_phases` stores)."""
-        import pandas as pd
-        frame = pd.DataFrame(self._phase_rows(), columns=list(PHASE_COLUMNS))
-        frame["mode"] = frame["mode"].astype("Int32")
-        return frame
-
 
 _PLAIN_INTS = re.compile(rb"-?[0-9]+(?:;-?[0-9]+)*")  # int() would also take "1_000", " 12" or "+5"
-
-PHASE_COLUMNS = ("run", "phase", "mode", "kind", "first_line", "last_line", "start_line", "n_records",
-                 "start_time_s", "end_time_s", "first_count_mah", "start_mah", "end_mah", "integrated_mah",
-                 "restarted", "end_voltage_v")
-
 
 PHASE_SCHEMA = pa.schema([
     ("run", pa.int32()), ("phase", pa.int32()), ("mode", pa.int32()), ("kind", pa.string()),
