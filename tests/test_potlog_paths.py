@@ -37,10 +37,11 @@ def both(data: bytes) -> tuple[stringpot.PotLog, stringpot.PotLog, bool]:
     return numpy_log or kernel, kernel, numpy_log is not None
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=300, deadline=None)
 @given(n=st.integers(1, 300), seq0=st.integers(0, 65535), t0=st.integers(0, 5000), mode=st.booleans(),
        gaps=st.lists(st.tuples(st.integers(0, 299), st.integers(1, 40)), max_size=4),
-       edit=st.sampled_from(["none", "crlf", "blank", "letter", "big", "backwards", "reboot", "cut", "hash", "zeros", "quote"]),
+       edit=st.sampled_from(["none", "crlf", "blank", "letter", "big", "backwards", "reboot", "cut", "hash", "zeros", "quote",
+                             "plus", "minus", "space", "tab", "cr", "bom", "bigmode"]),
        at=st.integers(0, 299))
 def test_numpy_path_equals_the_kernels(n, seq0, t0, mode, gaps, edit, at):
     skip = dict(gaps)
@@ -69,12 +70,22 @@ def test_numpy_path_equals_the_kernels(n, seq0, t0, mode, gaps, edit, at):
         lines[k] = b'"' + lines[k].replace(b",", b'","', 1) + b'"'
     elif edit == "hash":
         lines.insert(k, b"# stray")
+    elif edit in ("plus", "minus", "space", "tab"):  # a value Arrow may read as a number, written with more bytes
+        head, _, tail = lines[k].rpartition(b",")
+        lines[k] = head + b"," + {"plus": b"+", "minus": b"-0", "space": b" ", "tab": b"\t"}[edit] + tail
+    elif edit == "cr":
+        lines[k] = lines[k].replace(b",", b"\r,", 1)
+    elif edit == "bom":
+        lines[0] = b"\xef\xbb\xbf" + lines[0]
+    elif edit == "bigmode" and mode:
+        lines[k] = lines[k].rpartition(b",")[0] + b",40000"
     columns = b"seq,t_ms,counts,mode\n" if mode else b"seq,t_ms,counts\n"
     sep = b"\r\n" if edit == "crlf" else b"\n"
     body = sep.join(lines) + (b"" if edit == "cut" else sep)
     auto, kernel, took = both(HEADER + columns + body)
     assert_same(auto, kernel)
-    if edit in ("crlf", "blank", "letter", "big", "hash", "cut", "reboot", "zeros", "quote") and not (edit == "reboot" and k == 0):
+    if edit in ("crlf", "blank", "letter", "big", "hash", "cut", "reboot", "zeros", "quote", "plus", "minus", "space",
+                "tab", "cr", "bom") and not (edit == "reboot" and k == 0) or edit == "bigmode" and mode:
         assert not took, edit
 
 

@@ -237,7 +237,8 @@ def test_ingesting_a_clean_pot_log_needs_neither_pandas_nor_the_kernels(tmp_path
     """The common ingest (one clean pot log) runs the whole command in a process that never loads pandas,
     scipy, statsmodels or numba: a lab re-ingests hundreds of these, and pandas' import alone costs
     more than the parse. Nor pydantic (typer's conversion of the command's values, the protocol's
-    models), nor the readers and fits of the other kinds of raw file, nor the other commands' modules."""
+    models), nor the readers and fits of the other kinds of raw file, nor the other commands' modules,
+    nor rich (plain lines need none) or pyarrow.compute (the samples are made in their stored types)."""
     from hopstudy.pipeline import open_warehouse
     from hopstudy.synth.potlog import parametric_apex_com_m, write_pot_log
 
@@ -255,7 +256,8 @@ def test_ingesting_a_clean_pot_log_needs_neither_pandas_nor_the_kernels(tmp_path
     loaded = set(json.loads(run.stdout.splitlines()[-1]))
     assert "ingested" in run.stdout and "hopstudy.ingest.stringpot" in loaded
     assert {m.split(".")[0] for m in loaded} & {"pandas", "scipy", "statsmodels", "numba", "matplotlib"} == set()
-    assert {m for m in loaded if m.split(".")[0] == "pydantic" or m in OTHER_KINDS} == set()
+    assert {m for m in loaded if m.split(".")[0] in ("pydantic", "rich") or m in OTHER_KINDS} == set()
+    assert "pyarrow.compute" not in loaded
     assert {m for m in loaded if m.startswith("hopstudy.cli.") and m.endswith("_cmd")} == {"hopstudy.cli.ingest_cmd"}
     with open_warehouse(db, read_only=True) as wh:
         assert wh.con.execute("SELECT count(*) FROM pot_samples").fetchone()[0] > 29000

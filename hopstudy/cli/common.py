@@ -13,8 +13,8 @@ from typing import Annotated, Any, TypeVar, get_args, get_origin
 
 import typer
 import typer.core
-from rich.console import Console
 
+from hopstudy.cli.console import Console
 from hopstudy.errors import HopstudyError
 
 _TYPERS_OWN = object()
@@ -81,14 +81,8 @@ app = typer.Typer(
 protocol_app = typer.Typer(help="Check and summarise protocol files.", no_args_is_help=True)
 app.add_typer(protocol_app, name="protocol")
 
-def _console(stderr: bool = False) -> Console:
-    probe = Console(stderr=stderr)
-    width = None if probe.is_terminal else 200
-    return Console(stderr=stderr, highlight=False, soft_wrap=True, width=width)
-
-
-out = _console()
-err = _console(stderr=True)
+out = Console()
+err = Console(stderr=True)
 
 WarehouseOpt = Annotated[
     Path | None,

@@ -100,7 +100,13 @@ class ReadAhead:
     @classmethod
     def early(cls, paths, kind: str | None, experiment_id: str | None) -> ReadAhead:
         """The read-ahead of the files named (folders are left to the ingest), in the order an ingest takes
-        them, started before the warehouse is open; `resume` hands it to that ingest."""
+        them, started before the warehouse is open; `resume` hands it to that ingest. The one `start_early`
+        began for the same arguments, if any (one begun for others is closed)."""
+        if _started:
+            key, started = _started.pop()
+            if key == _key(paths, kind, experiment_id):
+                return started
+            started.close()
         jobs = []
         for p in map(Path, paths):
             try:
@@ -144,3 +150,23 @@ class ReadAhead:
             for f in self.futures:
                 f.cancel()
             self.pool.shutdown(wait=True)
+
+
+_started: list[tuple[tuple, ReadAhead]] = []
+
+
+def _key(paths, kind: str | None, experiment_id: str | None) -> tuple:
+    return tuple(str(Path(p)) for p in paths), kind, experiment_id
+
+
+def start_early(paths, kind: str | None, experiment_id: str | None) -> None:
+    """Begin `ReadAhead.early` of an ingest's files as the process starts, read from its raw command line
+    before the CLI's own imports load; `ReadAhead.early` for the same arguments takes it over."""
+    drop_started()
+    _started.append((_key(paths, kind, experiment_id), ReadAhead.early(paths, kind, experiment_id)))
+
+
+def drop_started() -> None:
+    """Close a read-ahead `start_early` began that no ingest took (the command ended before it)."""
+    while _started:
+        _started.pop()[1].close()

@@ -231,6 +231,7 @@ def _read_clean(header: PotHeader, buf: np.ndarray) -> PotLog | None:
     n = seq.size
     ds = (seq[1:] - seq[:-1]) & 0xFFFF
     at = np.flatnonzero(ds > 1) + 1
+    first_line = header.header_lines + 1
     return PotLog(
         header=header,
         lines_total=header.header_lines + n,
@@ -239,7 +240,7 @@ def _read_clean(header: PotHeader, buf: np.ndarray) -> PotLog | None:
         t_ms=t_ms,
         counts=counts.astype(np.int32),
         mode=mode.astype(np.int16) if header.has_mode else None,
-        line_no=(np.arange(n, dtype=np.int64) + header.header_lines + 1).astype(np.int32),
+        line_no=np.arange(first_line, first_line + n, dtype=np.int32),
         segment_offset_s=np.zeros(1),
         damaged_line_no=np.empty(0, np.int64),
         damaged_reason=np.empty(0, np.int8),
@@ -247,59 +248,86 @@ def _read_clean(header: PotHeader, buf: np.ndarray) -> PotLog | None:
         gap_segment=np.zeros(at.size, np.int32),
         gap_t_before_s=t_ms[at - 1] / 1000.0 + 0.0,
         gap_t_after_s=t_ms[at] / 1000.0 + 0.0,
-        gap_missing_packets=ds[at - 1] - 1,
+        gap_missing_packets=(ds[at - 1] - 1).astype(np.int64),
         gap_damaged_lines=np.zeros(at.size, np.int64),
     )
 
 
-def _int64_values(column) -> np.ndarray:
-    """The values of a null-free int64 Arrow array as numpy, read from its buffer (pyarrow's own
+def _values(column) -> np.ndarray:
+    """The values of a null-free integer Arrow array as numpy, read from its buffer (pyarrow's own
     conversion imports pandas, which a pot-log ingest never needs)."""
-    return np.frombuffer(column.buffers()[1], dtype=np.int64, count=len(column), offset=8 * column.offset)
+    dtype = np.dtype(column.type.to_pandas_dtype())
+    return np.frombuffer(column.buffers()[1], dtype=dtype, count=len(column), offset=dtype.itemsize * column.offset)
+
+
+def _digits(values: np.ndarray, increasing: bool = False) -> int:
+    """How many digits these non-negative integers have together, written plainly (no sign, no leading
+    zero); `increasing`: the values are sorted, so each power of ten is one search."""
+    total = values.size
+    top = int(values.max()) if values.size else 0
+    power = 10
+    while power <= top:
+        total += values.size - int(np.searchsorted(values, power)) if increasing else int(np.count_nonzero(values >= power))
+        power *= 10
+    return total
+
+
+# The clean body's columns as Arrow reads them: seq, t_ms, counts, mode. A value too large for its type
+# is an Arrow error, so such a body goes to the kernels (which call it out of range).
+_CLEAN_TYPES = ("int32", "int64", "int32", "int16")
 
 
 def _clean_body(buf: np.ndarray, ncols: int, per_ms: float) -> tuple[np.ndarray, ...] | None:
     """(seq, t_ms, counts, mode) of a body whose every line is `ncols` plain integers in range, each
     sample consistent with the one before it (the kernels' rules); None for any other body.
 
-    Only digits, commas and line ends, one line end per row and the last byte a line end; Arrow's CSV
-    reader (strict int64, no quoting, empty lines kept so they fail) does the parse; as many digit bytes
-    as the values have digits, so no field has leading zeros or more than ten digits."""
+    One line end per row, the last byte a line end; Arrow's CSV reader (strict integers, no quoting,
+    empty lines kept so they fail) does the parse. Then the values' digits, the commas and the line ends
+    must add up to the body's size: Arrow took every field as a non-negative integer, and any other
+    way of writing one (a sign, a space, a leading zero, a carriage return) has more bytes, so only
+    digits, commas and line ends are left."""
     import pyarrow as pa
     import pyarrow.csv as pa_csv
 
     if buf.size == 0 or buf[-1] != 10:
         return None
-    n_digits = np.count_nonzero((buf - np.uint8(48)) < 10)
-    n_commas = np.count_nonzero(buf == 44)
-    n_lines = np.count_nonzero(buf == 10)
-    if n_digits + n_commas + n_lines != buf.size or n_commas != n_lines * (ncols - 1):
+    n_lines = int(np.count_nonzero(buf == 10))
+    n_commas = int(np.count_nonzero(buf == 44))
+    if n_commas != n_lines * (ncols - 1):
         return None
     names = [f"f{i}" for i in range(ncols)]
     try:
         table = pa_csv.read_csv(
             pa.py_buffer(buf), read_options=pa_csv.ReadOptions(column_names=names),
             parse_options=pa_csv.ParseOptions(quote_char=False, double_quote=False, ignore_empty_lines=False),
-            convert_options=pa_csv.ConvertOptions(column_types={k: pa.int64() for k in names}, null_values=[]))
+            convert_options=pa_csv.ConvertOptions(
+                column_types={k: pa.type_for_alias(t) for k, t in zip(names, _CLEAN_TYPES)}, null_values=[]))
     except (pa.ArrowInvalid, pa.ArrowTypeError):
         return None
     if table.num_rows != n_lines or any(c.null_count for c in table.columns):
         return None
-    fields = [_int64_values(table.column(k).combine_chunks()) for k in names]
-    powers = 10 ** np.arange(1, 11, dtype=np.int64)
-    if any(f.min() < 0 for f in fields) or n_digits != sum(
-            f.size + int(np.searchsorted(powers, f, side="right").sum()) for f in fields):
-        return None
+    fields = [_values(table.column(k).combine_chunks()) for k in names]
     seq, t_ms, counts = fields[0], fields[1], fields[2]
-    mode = fields[3] if ncols == 4 else np.zeros(seq.size, np.int64)
-    if seq.max() > SEQ_MAX or t_ms.max() > T_MS_MAX or counts.max() > COUNTS_MAX or mode.max() > MODE_MAX:
+    mode = fields[3] if ncols == 4 else np.zeros(seq.size, np.int16)
+    if any(f.min() < 0 for f in fields) or seq.max() > SEQ_MAX or t_ms.max() > T_MS_MAX \
+            or counts.max() > COUNTS_MAX or mode.max() > MODE_MAX:
         return None
     dt = t_ms[1:] - t_ms[:-1]
+    if dt.size and dt.min() <= 0:
+        return None
     ds = (seq[1:] - seq[:-1]) & 0xFFFF
+    if not ds.all():
+        return None
     expected = dt * per_ms
-    off = (ds - np.round(expected).astype(np.int64)) & 0xFFFF
-    off = np.where(off >= 32768, off - 65536, off)
-    if not np.all((dt > 0) & (ds != 0) & (np.abs(off) <= 2 + 0.02 * expected)):
+    off = ds - np.round(expected).astype(np.int64)  # how far seq is from where t_ms puts it, mod 2^16
+    off += 32768
+    off &= 0xFFFF
+    off -= 32768
+    np.abs(off, out=off)
+    if not np.all(off <= 2 + 0.02 * expected):
+        return None
+    digits = _digits(seq) + _digits(t_ms, increasing=True) + _digits(counts) + (_digits(mode) if ncols == 4 else 0)
+    if digits + n_commas + n_lines != buf.size:
         return None
     return seq, t_ms, counts, mode
 

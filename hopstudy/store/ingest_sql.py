@@ -346,9 +346,9 @@ _RAW_FILE_COLUMNS = ("path", "sha256", "kind", "bytes", "lines_total", "lines_da
 _POT_LOG_COLUMNS = ("source_sha256", "path", "experiment_id", "started", "rate_hz", "counts_per_m", "zero_counts",
                     "com_offset_m", "has_mode", "n_samples", "n_segments", "n_dropped_packets", "lines_total",
                     "lines_damaged", "header_lines")
-_SAMPLE_SCHEMA = pa.schema([("pot_log_key", pa.int32()), ("segment", pa.int32()), ("seq", pa.int32()),
-                           ("t_ms", pa.int64()), ("counts", pa.int32()), ("mode", pa.int16()),
-                           ("line_no", pa.int32())])
+_SAMPLE_DTYPES = {"pot_log_key": np.int32, "segment": np.int32, "seq": np.int32, "t_ms": np.int64,
+                  "counts": np.int32, "mode": np.int16, "line_no": np.int32}
+_SAMPLE_SCHEMA = pa.schema([(name, pa.from_numpy_dtype(dtype)) for name, dtype in _SAMPLE_DTYPES.items()])
 
 
 def _values_sql(n_rows: int, n_columns: int) -> str:
@@ -364,12 +364,14 @@ def _pot_log_row(sha256: str, path: str, pot: PotLog) -> list:
 
 
 def _pot_samples(key: int, pot: PotLog) -> pa.Table:
-    mode = (_arrow(pot.mode) if pot.mode is not None else pa.nulls(pot.n_samples, pa.int16()))
-    return pa.table({
-        "pot_log_key": _arrow(np.full(pot.n_samples, key, np.int32)),
-        "segment": _arrow(pot.segment), "seq": _arrow(pot.seq), "t_ms": _arrow(pot.t_ms),
-        "counts": _arrow(pot.counts), "mode": mode, "line_no": _arrow(pot.line_no),
-    }).cast(_SAMPLE_SCHEMA)
+    """One log's sample rows, each column made in its stored type from numpy (a Table.cast would load
+    pyarrow.compute, a noticeable part of a one-log ingest)."""
+    columns = {"pot_log_key": np.full(pot.n_samples, key), "segment": pot.segment, "seq": pot.seq, "t_ms": pot.t_ms,
+               "counts": pot.counts, "mode": pot.mode, "line_no": pot.line_no}
+    return pa.Table.from_arrays(
+        [pa.nulls(pot.n_samples, f.type) if columns[f.name] is None
+         else _arrow(np.asarray(columns[f.name], _SAMPLE_DTYPES[f.name])) for f in _SAMPLE_SCHEMA],
+        schema=_SAMPLE_SCHEMA)
 
 
 def _pot_segments(sha256: str, pot: PotLog) -> pa.Table:
