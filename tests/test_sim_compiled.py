@@ -157,7 +157,8 @@ NOT_PLAIN = [
     "foot_radius_m, extension_stiffness_n_per_m,ad_coefficient_kg_per_s\n0.038,835.36,0\n",  # leading blank
     'foot_radius_m,extension_stiffness_n_per_m,ad_coefficient_kg_per_s,label\n0.038,835.36,0,"a,b"\n',  # quotes
     "foot_radius_m,extension_stiffness_n_per_m,ad_coefficient_kg_per_s\n0.038,835.36,0\n\n0.051,835.36,0\n",
-    "foot_radius_m,extension_stiffness_n_per_m,ad_coefficient_kg_per_s\n0.038,835.36,1_0\n",  # pandas: NaN
+    "foot_radius_m,extension_stiffness_n_per_m,ad_coefficient_kg_per_s\n0.038,835.36,1_0\n",  # refused by read_grid
+    "foot_radius_m,extension_stiffness_n_per_m,ad_coefficient_kg_per_s\n0.038,835.36,\u0661\u0668\u0666\n",  # not ASCII
     "foot_radius_m,extension_stiffness_n_per_m,ad_coefficient_kg_per_s\n0.038,835.36,0,9\n",  # ragged
     "\ufefffoot_radius_m,extension_stiffness_n_per_m,ad_coefficient_kg_per_s\n0.038,835.36,0\n",  # BOM
     "foot_radius_m,foot_radius_m,extension_stiffness_n_per_m\n0.038,0.05,835.36\n",  # same name twice

@@ -70,6 +70,12 @@ def test_optional_columns_change_the_point(tmp_path):
     ("foot_radius_m,extension_stiffness_n_per_m,ad_coefficient_kg_per_s\n38,835,0\n",
      r"grid\.csv:2: column foot_radius_m: 38\.0 is outside"),
     ("foot_radius_m,extension_stiffness_n_per_m,ad_coefficient_kg_per_s\n", r"no points"),
+    # numbers Python's float() takes but a CSV reader (pandas, a spreadsheet) does not: refused, never a
+    # value the results file would show empty while the jump ran on another
+    ("foot_radius_m,extension_stiffness_n_per_m,ad_coefficient_kg_per_s\n0.038,835,1_86\n",
+     r"grid\.csv:2: column ad_coefficient_kg_per_s: '1_86' is not a plain decimal number"),
+    ("foot_radius_m,extension_stiffness_n_per_m,ad_coefficient_kg_per_s,kg_scale\n0.038,835,186,1\n0.038,835,186,\u0661\n",
+     r"grid\.csv:3: column kg_scale: '\u0661' is not a plain decimal number"),
 ])
 def test_bad_grids_name_file_line_and_column(tmp_path, text, message):
     with pytest.raises(HopstudyError, match=message):

@@ -15,16 +15,20 @@ import csv
 import io
 import math
 import os
-import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from hopstudy.sim.sweep import DETAIL_COLUMNS, NUMBER_COLUMNS, RESULT_COLUMNS, read_grid_bytes
-
-_PLAIN_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+from hopstudy.sim.sweep import (
+    DETAIL_COLUMNS,
+    NUMBER_COLUMNS,
+    PLAIN_NUMBER,
+    RESULT_COLUMNS,
+    grid_number,
+    read_grid_bytes,
+)
 
 
 @dataclass(frozen=True)
@@ -42,7 +46,7 @@ class PlainGrid:
         """A column as sweep.read_grid has it: floats (NaN when empty) for a number column, else text."""
         i = self.columns.index(name)
         if name in NUMBER_COLUMNS:
-            return np.array([float(row[i]) if row[i].strip() else np.nan for row in self.rows], dtype=np.float64)
+            return np.array([grid_number(row[i]) for row in self.rows], dtype=np.float64)
         return np.array([row[i] for row in self.rows], dtype=object)
 
 
@@ -70,7 +74,7 @@ def read_plain_grid(path: str | Path) -> PlainGrid | None:
     for cells in lines[1:]:
         for i in numbers:
             value = cells[i].strip()
-            if value and not _PLAIN_NUMBER.fullmatch(value):
+            if value and not PLAIN_NUMBER.fullmatch(value):
                 return None
     return PlainGrid(str(path), names, tuple(tuple(cells) for cells in lines[1:]))
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import io
 import math
 import os
+import re
 import sys
 import uuid
 from collections.abc import Iterable, Mapping, Sequence
@@ -57,6 +58,11 @@ def _is_blank(value: Any) -> bool:
         isinstance(value, float) and math.isnan(value))
 
 
+# A grid cell's number as a CSV writes one: ASCII digits, an optional sign, point and exponent. Python's
+# float() takes more ('1_0', other scripts' digits), which pandas and a spreadsheet read otherwise.
+PLAIN_NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+
+
 def _to_float(value: Any, where: str, column: str) -> float:
     try:
         number = float(value.strip() if isinstance(value, str) else value)
@@ -64,7 +70,15 @@ def _to_float(value: Any, where: str, column: str) -> float:
         raise HopstudyError(f"{where}: column {column}: {value!r} is not a number") from None
     if not math.isfinite(number):
         raise HopstudyError(f"{where}: column {column}: {value!r} is not a finite number")
+    if isinstance(value, str) and not PLAIN_NUMBER.fullmatch(value.strip()):
+        raise HopstudyError(f"{where}: column {column}: {value!r} is not a plain decimal number"
+                            " (digits with an optional sign, point and exponent, e.g. 186 or 1.86e2)")
     return number
+
+
+def grid_number(cell: str) -> float:
+    """A checked grid cell's value (NaN when empty), the number validate_rows took it for."""
+    return float(cell) if cell.strip() else math.nan
 
 
 def validate_rows(columns: Sequence[str], records: Iterable[Mapping[str, Any]], source: str = "grid",
@@ -127,7 +141,7 @@ def read_grid(path: str | Path) -> pd.DataFrame:
     validate_grid(grid, source=str(path))
     for column in NUMBER_COLUMNS:
         if column in grid.columns:
-            grid[column] = pd.to_numeric(grid[column].str.strip().replace("", None), errors="coerce").astype(float)
+            grid[column] = np.array([grid_number(cell) for cell in grid[column]], dtype=np.float64)
     grid.attrs["source"] = str(path)
     return grid
 
