@@ -113,3 +113,53 @@ def test_pot_log_is_stored_whole_and_same_bytes_change_nothing(tmp_path):
         assert again.unchanged == (str(path.resolve()),)
         assert wh.con.execute("SELECT count(*) FROM pot_samples").fetchone()[0] == 29
         assert wh.con.execute("SELECT count(*) FROM raw_files").fetchone()[0] == 1
+
+
+SIGNALS_DURING_READS = """import json, os, signal, sys, threading, time
+import numpy as np
+from hopstudy.ingest.stringpot import read_pot_log
+data = open(sys.argv[1], "rb").read()
+want = read_pot_log(data)
+seen = []
+signal.signal(signal.SIGINT, lambda signum, frame: seen.append(signum))  # as the recorder's stop does
+done = threading.Event()
+def send():
+    while not done.is_set():
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.002)
+sender = threading.Thread(target=send)
+sender.start()
+outcomes = []
+try:
+    for _ in range(20):
+        try:
+            got = read_pot_log(data)
+            outcomes.append("same" if np.array_equal(got.t_ms, want.t_ms) and np.array_equal(got.counts, want.counts)
+                            else "differs")
+        except BaseException as exc:
+            outcomes.append(type(exc).__name__)
+finally:
+    done.set()
+    sender.join()
+    time.sleep(0.05)
+print(json.dumps({"outcomes": outcomes, "signals": len(seen)}))
+"""
+
+
+def test_a_signal_the_process_handles_does_not_cancel_a_read(tmp_path):
+    """The recorder handles Ctrl-C itself (it drains the port, then stops) and reads the file so far for
+    its live view: a signal arriving during that read must reach the handler and leave the read whole
+    (pyarrow cancels a read on the main thread when a Python handler is installed)."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    log = tmp_path / "D01-E01.pot"
+    write_pot_log(log, "D01-E01", apex_com_m=parametric_apex_com_m(3, 1), seed=1, duration_s=120.0)
+    root = Path(__file__).resolve().parents[1]
+    run = subprocess.run([sys.executable, "-c", SIGNALS_DURING_READS, str(log)], capture_output=True, text=True,
+                         env={**os.environ, "PYTHONPATH": str(root)}, timeout=120, check=True)
+    seen = json.loads(run.stdout.splitlines()[-1])
+    assert seen["outcomes"] == ["same"] * 20 and seen["signals"] > 20

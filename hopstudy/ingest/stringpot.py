@@ -8,8 +8,10 @@ line with its line number and reason; time comes from the board's `t_ms`, never 
 from __future__ import annotations
 
 import sys
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, partial
 
 import numpy as np
 
@@ -260,6 +262,16 @@ def _values(column) -> np.ndarray:
     return np.frombuffer(column.buffers()[1], dtype=dtype, count=len(column), offset=dtype.itemsize * column.offset)
 
 
+def _off_the_main_thread(fn):
+    """fn() run on another thread when called on the main one. On the main thread pyarrow cancels a read
+    when a signal arrives that a Python handler lets pass (the recorder's Ctrl-C, which stops the
+    recording after the file is drained): the read would fail midway. Elsewhere it leaves signals alone."""
+    if threading.current_thread() is not threading.main_thread():
+        return fn()
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="hopstudy-parse") as pool:
+        return pool.submit(fn).result()
+
+
 def _digits(values: np.ndarray, increasing: bool = False) -> int:
     """How many digits these non-negative integers have together, written plainly (no sign, no leading
     zero); `increasing`: the values are sorted, so each power of ten is one search."""
@@ -296,12 +308,13 @@ def _clean_body(buf: np.ndarray, ncols: int, per_ms: float) -> tuple[np.ndarray,
     if n_commas != n_lines * (ncols - 1):
         return None
     names = [f"f{i}" for i in range(ncols)]
+    read = partial(
+        pa_csv.read_csv, pa.py_buffer(buf), read_options=pa_csv.ReadOptions(column_names=names),
+        parse_options=pa_csv.ParseOptions(quote_char=False, double_quote=False, ignore_empty_lines=False),
+        convert_options=pa_csv.ConvertOptions(
+            column_types={k: pa.type_for_alias(t) for k, t in zip(names, _CLEAN_TYPES)}, null_values=[]))
     try:
-        table = pa_csv.read_csv(
-            pa.py_buffer(buf), read_options=pa_csv.ReadOptions(column_names=names),
-            parse_options=pa_csv.ParseOptions(quote_char=False, double_quote=False, ignore_empty_lines=False),
-            convert_options=pa_csv.ConvertOptions(
-                column_types={k: pa.type_for_alias(t) for k, t in zip(names, _CLEAN_TYPES)}, null_values=[]))
+        table = _off_the_main_thread(read)
     except (pa.ArrowInvalid, pa.ArrowTypeError):
         return None
     if table.num_rows != n_lines or any(c.null_count for c in table.columns):
