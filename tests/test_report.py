@@ -281,3 +281,35 @@ def test_report_of_a_protocol_stored_by_an_older_hopstudy_says_which_field_is_mi
     said = proc.stderr.strip().splitlines()
     assert any("field analysis.height_margin_mm: required field is missing" in s for s in said), proc.stderr
     assert any("older hopstudy" in s for s in said) and "Traceback" not in proc.stderr
+
+
+def test_report_follows_the_analysed_protocol_not_a_newer_one_stored_after_it(tmp_path: Path):
+    """A revised protocol (alpha 0.01, margin 2 mm) stored by `plan` after the data were analysed is not the
+    one `analyze` followed: the report's analysis plan, verdicts and plan-versus-run are those of the
+    analysed version, and a caveat names the newer one."""
+    import shutil
+
+    run = small_demo()
+    assert run.returncode == 0, run.stderr[-2000:]
+    copy = tmp_path / "wh.duckdb"
+    shutil.copy(run.warehouse, copy)
+    text = PROTOCOL_PATH.read_text(encoding="utf-8")
+    revised = tmp_path / "revised.toml"
+    revised.write_text(text.replace("alpha = 0.05", "alpha = 0.01").replace("height_margin_mm = 10.0",
+                                                                            "height_margin_mm = 2.0"))
+    assert revised.read_text() != text
+    wh = ["--warehouse", str(copy)]
+    proc = run_cli("plan", str(revised), "--days", "25", "--per-day", "12", "--order", "auto", "--seed", "7", *wh,
+                   cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    proc = run_cli("analyze", *wh, cwd=tmp_path)
+    assert proc.returncode == 0 and "alpha 0.05" in proc.stdout, proc.stdout + proc.stderr
+    proc = run_cli("report", "--format", "html", "--out", str(tmp_path / "out"), *wh, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    html = next((tmp_path / "out").glob("*.html")).read_text(encoding="utf-8")
+    assert "alpha = 0.05; apex-height non-inferiority margin 10 mm" in html
+    assert "alpha = 0.01" not in html and "margin 2 mm" not in html and "below 0.01" not in html
+    assert "none below 0.05" in html
+    assert "stored after" in proc.stdout and "the version the last `hopstudy analyze` followed" in proc.stdout
+    assert "25 days \u00d7 12 experiments" not in html
+

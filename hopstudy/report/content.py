@@ -718,8 +718,9 @@ def _verdicts(design: Design | None, tables: dict[str, pd.DataFrame | None], pro
 def collect(wh, now: datetime) -> dict:
     """The template context of the whole report."""
     known = wh.relations()
-    proto = report_sql.latest_protocol(wh) if "protocols" in known else None
-    plan = report_sql.latest_plan(wh) if "plans" in known else None
+    proto, why = report_sql.analysed_protocol(wh, known) if "protocols" in known else (None, "")
+    newest = report_sql.latest_protocol(wh) if proto is not None else None
+    plan = report_sql.latest_plan(wh, proto and proto["protocol_id"]) if "plans" in known else None
     stale, stale_text = _analysis_state(wh)
     tables = {name: report_sql.read_relation(wh, name, known) for name in ANALYSIS_TABLES}
     raw = report_sql.raw_files(wh, known)
@@ -728,6 +729,9 @@ def collect(wh, now: datetime) -> dict:
         caveats.append(stale_text)
     if proto is None:
         caveats.append("No protocol stored: run `hopstudy plan PROTOCOL ...` first.")
+    elif newest is not None and newest["protocol_id"] != proto["protocol_id"]:
+        caveats.append(f"Protocol version {newest['protocol_id']} is stored after {proto['protocol_id']}; the design, "
+                       f"analysis plan, tables and verdicts here are those of {proto['protocol_id']}, {why}.")
     stored_protocol = _stored_protocol(proto)
     conds = None if proto is None else report_sql.conditions(wh, proto["protocol_id"])
     protocol = _protocol_section(proto, stored_protocol, conds, plan)

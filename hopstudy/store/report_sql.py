@@ -9,6 +9,7 @@ from __future__ import annotations
 import pandas as pd
 
 from hopstudy.store.db import Warehouse
+from hopstudy.store.stats_sql import protocol_ids_in_use
 
 
 def read_relation(wh: Warehouse, name: str, known: set[str] | None = None) -> pd.DataFrame | None:
@@ -19,17 +20,38 @@ def read_relation(wh: Warehouse, name: str, known: set[str] | None = None) -> pd
     return wh.con.execute(f'SELECT * FROM "{name}"').df()
 
 
+_PROTOCOL_COLUMNS = "protocol_id, name, sha256, title, source_path, content_json, stored_at"
+
+
 def latest_protocol(wh: Warehouse) -> dict | None:
     """The newest stored protocol version: id, name, sha256, title, source_path, content_json."""
-    df = wh.con.execute(
-        "SELECT protocol_id, name, sha256, title, source_path, content_json, stored_at FROM protocols"
-        " ORDER BY stored_at DESC LIMIT 1").df()
+    df = wh.con.execute(f"SELECT {_PROTOCOL_COLUMNS} FROM protocols ORDER BY stored_at DESC LIMIT 1").df()
     return None if df.empty else df.iloc[0].to_dict()
 
 
-def latest_plan(wh: Warehouse) -> dict | None:
-    """The newest plan row (plan_id, protocol_id, days, per_day, order_choice, seed, plan_sha256, ...)."""
-    df = wh.con.execute("SELECT * FROM plans ORDER BY created_at DESC, plan_id LIMIT 1").df()
+def analysed_protocol(wh: Warehouse, known: set[str]) -> tuple[dict | None, str]:
+    """The stored protocol version whose design and analysis plan the results follow, and why that one: the
+    version the newest analysis run followed, else the one most usable experiments belong to (the one
+    `hopstudy analyze` would follow), else the newest stored."""
+    candidates: list[tuple[str, str]] = []
+    if "analysis_runs" in known:
+        row = wh.con.execute("SELECT protocol_id FROM analysis_runs ORDER BY created_at DESC, analysis_run_id DESC"
+                             " LIMIT 1").fetchone()
+        if row is not None:
+            candidates.append((row[0], "the version the last `hopstudy analyze` followed"))
+    candidates.extend((pid, "the version most usable experiments belong to") for pid in protocol_ids_in_use(wh)[:1])
+    for pid, why in candidates:
+        df = wh.con.execute(f"SELECT {_PROTOCOL_COLUMNS} FROM protocols WHERE protocol_id = ?", [pid]).df()
+        if not df.empty:
+            return df.iloc[0].to_dict(), why
+    return latest_protocol(wh), "the newest stored version"
+
+
+def latest_plan(wh: Warehouse, protocol_id: str | None = None) -> dict | None:
+    """The newest plan row (plan_id, protocol_id, days, per_day, order_choice, seed, plan_sha256, ...), of one
+    protocol version when it has a plan, else of any."""
+    df = wh.con.execute("SELECT * FROM plans ORDER BY protocol_id IS NOT DISTINCT FROM ? DESC, created_at DESC,"
+                        " plan_id LIMIT 1", [protocol_id]).df()
     return None if df.empty else df.iloc[0].to_dict()
 
 
