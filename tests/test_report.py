@@ -313,3 +313,35 @@ def test_report_follows_the_analysed_protocol_not_a_newer_one_stored_after_it(tm
     assert "stored after" in proc.stdout and "the version the last `hopstudy analyze` followed" in proc.stdout
     assert "25 days \u00d7 12 experiments" not in html
 
+
+def test_verdicts_name_cells_without_a_confidence_interval_and_never_print_nan():
+    """A cell whose saving has no CI (one AD experiment) is neither a cell whose interval includes zero nor
+    a NaN in the foot-size sentence: it is said as it is, and the foot effect is over the stiffnesses
+    that have both cells' standard errors."""
+    import pandas as pd
+
+    from hopstudy.report.verdicts import Design, foot_verdict, savings_verdict
+
+    nan = float("nan")
+    design = Design((0.038, 0.051), (835.36, 963.36, 1091.36), (517.67,))
+    t4 = pd.DataFrame({"foot_radius_m": [0.038] * 3 + [0.051] * 3,
+                       "extension_stiffness_n_per_m": [835.36, 963.36, 1091.36] * 2,
+                       "savings_pct": [13.5, 11.6, 14.4, 8.3, 7.8, 6.6],
+                       "ci_low_pct": [12.4, 10.2, 13.3, 7.2, nan, 5.3],
+                       "ci_high_pct": [14.7, 12.9, 15.4, 9.5, nan, 7.8],
+                       "delta_se_pct": [0.6, 0.7, 0.5, 0.6, nan, 0.6],
+                       "mean_ce": 40.0, "mean_ad": 35.0, "n_ce": 18, "n_ad": [2, 2, 2, 2, 1, 2]})
+    v = savings_verdict(design, t4)
+    assert v.answer == "partly" and v.sentence == (
+        "Partly: AD saved energy with a 95% CI above zero in 5 of 6 foot x stiffness cells; 1 has no bounded 95% "
+        "CI (savings 6.6 to 14.4 %).")
+    f = foot_verdict(design, t4)
+    assert "nan" not in f.sentence
+    assert ("the 38 mm foot instead of the 51 mm one changes the saving by +6.5 points (95% CI +5.4 to +7.6; "
+            "over 2 of the 3 stiffnesses)") in f.sentence, f.sentence
+    assert "1091 instead of 835 N/m by -0.4 points (95% CI -1.5 to +0.7);" in f.sentence, f.sentence
+    none_above = savings_verdict(design, t4.assign(ci_low_pct=[-1.0, -2.0, -1.0, -1.0, nan, -1.0],
+                                                    savings_pct=[1.0, 1.0, 1.0, 1.0, 1.0, nan]))
+    assert none_above.answer == "not shown" and none_above.sentence == (
+        "Not shown: in none of the 6 foot x stiffness cells is the 95% CI of the saving above zero; in 4 the "
+        "interval includes zero; 1 has no bounded 95% CI; in 1 no saving could be computed (savings 1.0 %).")

@@ -161,7 +161,7 @@ def savings_verdict(design: Design, table4: pd.DataFrame | None) -> Verdict:
         return Verdict("savings", q, "not computed", "No savings computed yet: run `hopstudy analyze`.",
                        paper=QUOTES["table4"])
     t4 = t4.sort_values(["foot_radius_m", "extension_stiffness_n_per_m"])
-    details, clear, worse, shown = [], 0, 0, 0
+    details, clear, worse, shown, unbounded = [], 0, 0, 0, 0
     for r in t4.itertuples():
         name = design.cell(r.foot_radius_m, r.extension_stiffness_n_per_m)
         if not finite(r.savings_pct):
@@ -173,11 +173,14 @@ def savings_verdict(design: Design, table4: pd.DataFrame | None) -> Verdict:
         counts = f"; CE {r.mean_ce:.1f} J (n = {int(r.n_ce)}), AD {r.mean_ad:.1f} J (n = {int(r.n_ad)})" \
             if finite(getattr(r, "mean_ce", None)) and finite(getattr(r, "n_ce", None)) else ""
         details.append(f"{name}: {r.savings_pct:.1f} % saved{ci}{counts}.")
-        clear += int(finite(r.ci_low_pct) and r.ci_low_pct > 0)
-        worse += int(finite(r.ci_high_pct) and r.ci_high_pct < 0)
+        bounded = finite(r.ci_low_pct) and finite(r.ci_high_pct)
+        unbounded += int(not bounded)
+        clear += int(bounded and r.ci_low_pct > 0)
+        worse += int(bounded and r.ci_high_pct < 0)
     n = len(t4)
     cells = design.cells(n)
     span = _span([r.savings_pct for r in t4.itertuples() if finite(r.savings_pct)], "%")
+    includes, missing = shown - clear - worse - unbounded, n - shown
     if shown == 0:
         answer, text = "not computed", f"No saving could be computed in any of the {cells}."
     elif clear == n:
@@ -186,15 +189,35 @@ def savings_verdict(design: Design, table4: pd.DataFrame | None) -> Verdict:
                 f"(savings {span}).")
     elif clear > 0:
         answer = "partly"
-        text = (f"Partly: AD saved energy with a 95% CI above zero in {clear} of {cells}; in the other "
-                f"{n - clear} the interval includes zero{' or lies below it' if worse else ''} (savings {span}).")
+        rest = _unclear_cells(includes + worse, worse > 0, unbounded, missing, alone="the other ")
+        text = f"Partly: AD saved energy with a 95% CI above zero in {clear} of {cells}; {rest} (savings {span})."
     elif worse:
         answer = "no"
-        text = f"No: AD cost more than CE, 95% CI below zero, in {worse} of {cells} (savings {span})."
-    else:
+        rest = _unclear_cells(includes, False, unbounded, missing)
+        text = (f"No: AD cost more than CE, 95% CI below zero, in {worse} of {cells}{'; ' + rest if rest else ''} "
+                f"(savings {span}).")
+    elif includes == n:
         answer = "not shown"
         text = f"Not shown: in each of the {cells} the 95% CI of the saving includes zero (savings {span})."
+    else:
+        answer = "not shown"
+        text = (f"Not shown: in none of the {cells} is the 95% CI of the saving above zero; "
+                f"{_unclear_cells(includes, False, unbounded, missing)} (savings {span}).")
     return Verdict("savings", q, answer, text, tuple(details), QUOTES["table4"])
+
+
+def _unclear_cells(includes: int, below: bool, unbounded: int, missing: int, alone: str = "") -> str:
+    """The cells whose saving is not shown, by why: the interval includes zero (or lies below it), there is
+    no bounded interval, or no saving at all; `alone` goes before the count when only the first applies."""
+    parts = []
+    if includes:
+        lead = alone if not (unbounded or missing) else ""
+        parts.append(f"in {lead}{includes} the interval includes zero{' or lies below it' if below else ''}")
+    if unbounded:
+        parts.append(f"{unbounded} {'has' if unbounded == 1 else 'have'} no bounded 95% CI")
+    if missing:
+        parts.append(f"in {missing} no saving could be computed")
+    return "; ".join(parts)
 
 
 def _span(values: Sequence[float], unit: str, digits: int = 1) -> str:
@@ -266,21 +289,25 @@ def coefficient_verdict(design: Design, table1: pd.DataFrame | None, by_ad: pd.D
 # ---------------------------------------------------------------- foot size against stiffness
 
 
-def _effect(t4: pd.DataFrame, factor: str, other: str, high_first: bool) -> tuple[float, float, int] | None:
+def _effect(t4: pd.DataFrame, factor: str, other: str, high_first: bool) -> tuple[float, float, int, int] | None:
     """Mean over the other factor's levels of savings(extreme level) - savings(opposite extreme), with its
-    SE from the delta-method SEs of the cells; None when no level pair has both savings."""
-    diffs, variances = [], []
+    SE from the delta-method SEs of the cells, the number of levels it is over and the number of levels;
+    a level counts only when both its cells have a saving and an SE. None when no level does."""
+    diffs, variances, levels = [], [], 0
     for _, g in t4.groupby(other):
         g = g.sort_values(factor)
+        if len(g) < 2:
+            continue
+        levels += 1
         lo, hi = g.iloc[0], g.iloc[-1]
-        if len(g) < 2 or not (finite(lo["savings_pct"]) and finite(hi["savings_pct"])):
+        if not all(finite(c[k]) for c in (lo, hi) for k in ("savings_pct", "delta_se_pct")):
             continue
         a, b = (hi, lo) if high_first else (lo, hi)
         diffs.append(float(a["savings_pct"] - b["savings_pct"]))
         variances.append(float(a["delta_se_pct"]) ** 2 + float(b["delta_se_pct"]) ** 2)
     if not diffs:
         return None
-    return float(np.mean(diffs)), math.sqrt(sum(variances)) / len(diffs), len(diffs)
+    return float(np.mean(diffs)), math.sqrt(sum(variances)) / len(diffs), len(diffs), levels
 
 
 def foot_verdict(design: Design, table4: pd.DataFrame | None) -> Verdict:
@@ -303,14 +330,18 @@ def foot_verdict(design: Design, table4: pd.DataFrame | None) -> Verdict:
     foot = _effect(t4, "foot_radius_m", "extension_stiffness_n_per_m", high_first=False)
     stiff = _effect(t4, "extension_stiffness_n_per_m", "foot_radius_m", high_first=True)
     if foot is None or stiff is None:
-        return Verdict("foot", q, "not computed", "Too few cells with a saving to compare foot size with stiffness.",
+        return Verdict("foot", q, "not computed", "Too few cells with a saving and its standard error to compare foot size with "
+                       "stiffness.",
                        paper=QUOTES["foot"])
-    (df, sf, _), (dk, sk, _) = foot, stiff
+    (df, sf, nf_used, nf_levels), (dk, sk, nk_used, nk_levels) = foot, stiff
     small, large = mm(design.feet_m[0]), mm(design.feet_m[-1])
     soft, stiffest = design.stiffnesses_n_per_m[0], design.stiffnesses_n_per_m[-1]
+    f_over = f"; over {nf_used} of the {nf_levels} stiffnesses" if nf_used < nf_levels else ""
+    k_over = f"; over {nk_used} of the {nk_levels} feet" if nk_used < nk_levels else ""
     f_text = (f"the {small} foot instead of the {large} one changes the saving by {df:+.1f} points "
-              f"({_ci(df - Z95 * sf, df + Z95 * sf)})")
-    k_text = (f"{stiffest:.0f} instead of {soft:.0f} N/m by {dk:+.1f} points ({_ci(dk - Z95 * sk, dk + Z95 * sk)})")
+              f"({_ci(df - Z95 * sf, df + Z95 * sf)}{f_over})")
+    k_text = (f"{stiffest:.0f} instead of {soft:.0f} N/m by {dk:+.1f} points "
+              f"({_ci(dk - Z95 * sk, dk + Z95 * sk)}{k_over})")
     f_clear, k_clear = abs(df) > Z95 * sf, abs(dk) > Z95 * sk
     gap = abs(df) - abs(dk)
     gap_se = math.hypot(sf, sk)
