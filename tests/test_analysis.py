@@ -427,3 +427,26 @@ def test_ids_name_real_inputs(study):
         ids = {i for row in read_result(wh, name)["input_ids"] for i in row}
         assert ids and ids <= ok_ids, name
     assert not math.isnan(study["report"].elapsed_s)
+
+
+def test_a_sweep_of_grid_points_leaves_the_analysis_fresh(tmp_path, protocol):
+    """A sweep's points belong to no condition and the analysis never reads them: `hopstudy sweep` after
+    `analyze` must not make the analysis (status, report) say its inputs changed; a prediction of a
+    condition still does."""
+    path = tmp_path / "s.duckdb"
+    wh, _, _ = build_study(path, protocol, per_condition=3, jumps_per=3)
+    analyze(wh, protocol)
+    wh.close()
+    grid = tmp_path / "grid.csv"
+    grid.write_text("foot_radius_m,extension_stiffness_n_per_m,ad_coefficient_kg_per_s\n0.038,835.36,\n")
+    res = run_cli("sweep", str(grid), "--out", str(tmp_path / "out.csv"), "--warehouse", str(path))
+    assert res.returncode == 0, res.stderr
+    with Warehouse.open(path) as wh:
+        assert wh.con.execute("SELECT count(*) FROM predictions WHERE condition_id IS NULL").fetchone()[0] == 1
+        assert not analysis_is_stale(wh)
+        cid = protocol.conditions()[0].condition_id
+        wh.con.execute(
+            "INSERT INTO predictions (run_id, point_index, sweep_name, condition_id, mode, controller, foot_radius_m,"
+            " extension_stiffness_n_per_m, kg_scale, bg_scale, v0_m_per_s, dt_s, joules, status, simulator_version)"
+            " VALUES ('run1', 0, 'paper', ?, 'paper', 'CE', 0.051, 1091.36, 1, 1, -1, 1e-6, 30.0, 'ok', 'test')", [cid])
+        assert analysis_is_stale(wh)

@@ -34,6 +34,9 @@ _FINGERPRINT_COLUMNS = {
                     "extension_stiffness_n_per_m", "ad_coefficient_kg_per_s", "joules",
                     "calibrated_joules", "calibration_offset_j", "status"),
 }
+# Rows of an input the analysis can read: a sweep's points belong to no condition, so a sweep leaves the
+# analysis as fresh as it was.
+_FINGERPRINT_ROWS = {"predictions": ("condition_id", "condition_id IS NOT NULL")}
 
 
 def input_hash(wh: Warehouse) -> str:
@@ -46,9 +49,11 @@ def input_hash(wh: Warehouse) -> str:
             outer.update(f"{name}:absent\n".encode())
             continue
         text = " || '|' || ".join(f"coalesce(CAST(\"{c}\" AS VARCHAR), '<null>')" for c in cols)
+        column, condition = _FINGERPRINT_ROWS.get(name, (None, ""))
+        where = f" WHERE {condition}" if column in present else ""
         digest, count = wh.con.execute(
             f"SELECT sha256(coalesce(string_agg(row_text, chr(10) ORDER BY row_text), '')), count(*)"
-            f" FROM (SELECT {text} AS row_text FROM \"{name}\")"
+            f" FROM (SELECT {text} AS row_text FROM \"{name}\"{where})"
         ).fetchone()
         outer.update(f"{name}:{','.join(cols)}:{count}:{digest}\n".encode())
     return outer.hexdigest()
