@@ -64,8 +64,9 @@ class Plan:
 
 
 def lab_dates(start: dt.date, days: int, weekends: bool = False) -> list[dt.date]:
-    """The dates of `days` experiment days from `start` on: consecutive days, or weekdays only."""
-    out, day = [], start
+    """The dates of `days` experiment days: the first on `start` (the date asked for, a weekend day too), the
+    later ones on the following days, or the following weekdays only."""
+    out, day = [start][:days], start + dt.timedelta(days=1)
     while len(out) < days:
         if weekends or day.weekday() < 5:
             out.append(day)
@@ -313,7 +314,7 @@ def replan(
     kept_dates = {d: v for d, v in old_dates.items() if d < from_day}
     if start is None and kept_dates:
         last = dt.date.fromisoformat(kept_dates[max(kept_dates)])
-        start = lab_dates(last + dt.timedelta(days=1), 1, weekends)[0]
+        start = lab_dates(last, 2, weekends)[1]
     key = json.dumps([protocol.sha256, base_id, from_day, sorted(done.items()), days, per_day, order, seed, min_per,
                       *_date_key(start, weekends)])
     new = _schedule(protocol, needs, days, per_day, order, seed, first_day=from_day, width=width)

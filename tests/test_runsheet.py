@@ -139,6 +139,9 @@ def test_sheet_csv_and_html_carry_the_plan_dates(tmp_path, protocol):
     friday = dt.date(2025, 6, 6)
     assert [d.isoformat() for d in lab_dates(friday, 3)] == ["2025-06-06", "2025-06-09", "2025-06-10"]
     assert [d.isoformat() for d in lab_dates(friday, 3, weekends=True)] == ["2025-06-06", "2025-06-07", "2025-06-08"]
+    saturday = dt.date(2025, 6, 7)  # day 1 is on the date asked for, later days on weekdays
+    assert [d.isoformat() for d in lab_dates(saturday, 3)] == ["2025-06-07", "2025-06-09", "2025-06-10"]
+    assert make_plan(protocol, 25, 12, "auto", 1, start=saturday).dates[1] == "2025-06-07"
     undated = make_plan(protocol, 25, 12, "auto", 1)
     dated = make_plan(protocol, 25, 12, "auto", 1, start=friday)
     assert undated.plan_id == "P07758f97fd" != dated.plan_id  # an undated plan keeps its id (for this protocol version)
