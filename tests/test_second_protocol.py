@@ -153,3 +153,23 @@ def test_a_shipped_protocol_is_found_by_its_name_from_any_folder(tmp_path, monke
     with pytest.raises(HopstudyError, match=r"^sand-soft: not found .*shipped: roberts-koditschek-2021,"
                                             r" sand-soft-springs\)$"):
         find_protocol(tmp_path, "sand-soft")
+
+
+def test_second_protocol_report_names_its_own_procedure_and_its_unplanned_tables():
+    """The sand protocol tests with Welch's t and leaves Table 3 and the models out of its plan: Table 2's
+    caption names Welch's test, not the paper's F-test-then-t, and every table the analysis marked
+    exploratory says so."""
+    work, proc = _run()
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    markup = (work / "reports" / f"demo-sand-soft-springs-{SEED}-report.html").read_text(encoding="utf-8")
+    text = _ours(markup)
+    assert "pooled against the CE experiments of the same foot and stiffness: Welch's t-test, the protocol's " \
+           "two-sample procedure" in text
+    assert "F-test-then-t procedure, with Welch's result beside it" not in text
+    planned = set(load_protocol(PROTOCOL).analysis.planned)
+    assert "table3_pairwise" not in planned and "table1_anova" in planned
+    t3 = _table(work / "warehouse" / f"demo-sand-soft-springs-{SEED}.duckdb", "table3_pairwise")
+    assert t3["exploratory"].all()
+    label = "Exploratory: outside the protocol's declared analysis plan."
+    assert re.search(r"adjusted over the table\. " + re.escape(label), text)
+    assert not re.search(r"Energy per jump across the AD coefficients, CE excluded\. " + re.escape(label), text)

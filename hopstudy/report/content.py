@@ -66,6 +66,22 @@ FIGURE_NAMES = {"fig4": "fig4-energy", "fig5": "fig5-apex", "fig2": "fig2-sweep"
 
 NOT_ANALYSED = "Not computed: run `hopstudy analyze`."
 
+PROCEDURE_TEXT = {
+    "f_test_then_t": "the paper's F-test-then-t procedure, with Welch's result beside it",
+    "welch": "Welch's t-test, the protocol's two-sample procedure (the paper's F-test-then-t is not used)",
+    "student": "Student's t-test, the protocol's two-sample procedure, with Welch's result beside it",
+}
+
+
+def _procedure(runs: pd.DataFrame | None, protocol: Protocol | None) -> str:
+    """The two-sample procedure the stored tables were computed with: the newest analysis run's, else the
+    protocol's."""
+    if runs is not None and not runs.empty and "two_sample_procedure" in runs.columns:
+        newest = runs.sort_values(["created_at", "analysis_run_id"]).iloc[-1]["two_sample_procedure"]
+        if newest in PROCEDURE_TEXT:
+            return str(newest)
+    return protocol.analysis.two_sample_procedure if protocol is not None else "f_test_then_t"
+
 
 def _slug(text: str) -> str:
     return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-") or "study"
@@ -266,7 +282,7 @@ def _quality_section(wh, known: set[str], raw: pd.DataFrame | None, tables: dict
 
 
 def _energy_tables(tables: dict[str, pd.DataFrame | None], alpha: float, design: Design | None,
-                   verdicts: dict[str, Verdict]) -> dict[str, Any]:
+                   verdicts: dict[str, Verdict], procedure: str) -> dict[str, Any]:
     across = "the AD coefficients" if design is None else \
         f"the {plural(len(design.ad_coefficients_kg_per_s), 'AD coefficient')}"
     t1 = build_table(
@@ -284,8 +300,8 @@ def _energy_tables(tables: dict[str, pd.DataFrame | None], alpha: float, design:
          ("f_test_p", "F-test p", P), ("test", "test", T), ("t_statistic", "t", F2), ("df", "df", F1),
          ("p_value", "p", P), ("welch_p_value", "Welch p", P), ("diff_ci", "AD - CE (J) [95% CI]", T),
          ("g_ci", "Hedges g [95% CI]", T)],
-        caption="All AD experiments pooled against the CE experiments of the same foot and stiffness: the paper's "
-                "F-test-then-t procedure, with Welch's result beside it.", paper=QUOTES["table2"],
+        caption="All AD experiments pooled against the CE experiments of the same foot and stiffness: "
+                f"{PROCEDURE_TEXT[procedure]}.", paper=QUOTES["table2"],
         alpha=alpha, missing=NOT_ANALYSED)
     t3df = _with_effects(sort_design(tables.get("table3_pairwise")))
     n_tests = 0 if t3df is None or t3df.empty else int(t3df["p_value"].notna().sum())
@@ -778,7 +794,8 @@ def collect(wh, now: datetime) -> dict:
         "protocol": protocol,
         "plan": _plan_section(wh, plan),
         "quality": _quality_section(wh, known, raw, tables, alpha),
-        "energy": _energy_tables(tables, alpha, design, by_key),
+        "energy": _energy_tables(tables, alpha, design, by_key, _procedure(tables.get("analysis_runs"),
+                                                                          stored_protocol)),
         "savings": _savings_tables(tables, alpha),
         "foot": _foot_tables(tables, alpha, design, by_key),
         "heights": _heights_table(tables, alpha),

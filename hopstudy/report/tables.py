@@ -18,6 +18,7 @@ from typing import Any
 import pandas as pd
 
 DASH = "\u2014"
+EXPLORATORY = "Exploratory: outside the protocol's declared analysis plan."
 
 
 def _is_missing(v: Any) -> bool:
@@ -126,8 +127,11 @@ def build_table(key: str, title: str, df: pd.DataFrame | None, spec: Sequence[tu
                 limit: int | None = None, note: str = "", paper: Any = None) -> Table:
     """Format `df` by `spec` (column, header, formatter). A None/empty frame gives a table that says
     `missing`; rows with p < alpha in `p_column` are marked significant; `limit` caps the body rows;
-    `paper` (a `paper_says` quotation) is printed beside the table as the paper's."""
+    `paper` (a `paper_says` quotation) is printed beside the table as the paper's. A table whose rows the
+    analysis marked exploratory says so in its caption."""
     quoted = "" if paper is None else str(paper)
+    if df is not None and not df.empty and "exploratory" in df.columns and df["exploratory"].eq(True).all():
+        caption = f"{caption} {EXPLORATORY}".strip()
     if df is None or df.empty:
         return Table(key, title, caption, [], [], missing=missing or "Not computed yet.", note=note, paper=quoted)
     cols = [(c, h, f) for c, h, f in spec if c in df.columns]
