@@ -214,10 +214,12 @@ def predict_protocol(wh: Warehouse | None, protocol, mode: str = "paper", progre
 
 def calibrate_run(wh: Warehouse, pred: pd.DataFrame) -> dict[float, float]:
     """Paper 2.3.1: store per-stiffness offsets making the run's simulated CE match the measured CE
-    means; no measurements yet, no offsets (an empty dict)."""
+    means of the run's conditions (or of the same design's stored version); no measurements yet, no
+    offsets (an empty dict)."""
     from hopstudy.store import sim_sql
 
-    measured = sim_sql.measured_ce_means(wh)
+    conditions = [str(c) for c in pred["condition_id"].dropna().unique()]
+    measured = sim_sql.measured_ce_means(wh, sim_sql.calibration_conditions(wh, conditions))
     if not measured:
         return {}
     offsets = calibration_offsets(pred, measured)
@@ -289,7 +291,7 @@ def _summary(run_id: str, pred: pd.DataFrame, offsets: dict[float, float], fig2:
         lines.append("  calibrated to measured CE means: " + ", ".join(
             f"{k:.2f} N/m {v:+.2f} J" for k, v in sorted(offsets.items())))
     else:
-        lines.append("  no measured CE experiments yet: raw predictions only")
+        lines.append("  no measured CE experiments of these conditions yet: raw predictions only")
     if fig2 is not None:
         lines.append(f"figure 2 sweep {fig2.run_id}: {fig2.n_points} points, {fig2.n_ok} ok")
     return "\n".join(lines)

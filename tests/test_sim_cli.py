@@ -45,3 +45,43 @@ def test_sweep_trajectory_and_predict_through_the_cli(tmp_path):
     bad.write_text("foot_radius_m,extension_stiffness_n_per_m,ad_coefficient_kg_per_s\n0.038,stiff,0\n")
     res = run_cli("sweep", str(bad), "--no-store")
     assert res.returncode == 1 and "bad.csv:2" in res.stderr and res.stderr.count("\n") == 1
+
+
+def test_predict_calibrates_only_on_the_measurements_of_its_own_design(tmp_path):
+    """Predicting another study's protocol in a warehouse holding the paper's measurements must not
+    calibrate it on them (another medium) nor fail; a revised version of the paper's protocol (same
+    design, another id) is calibrated on the paper's measured CE means, as the first prediction was."""
+    import shutil
+
+    from report_support import small_demo
+
+    from tests.conftest import ROOT
+
+    run = small_demo()
+    assert run.returncode == 0, run.stderr[-2000:]
+    wh = tmp_path / "wh.duckdb"
+    shutil.copy(run.warehouse, wh)
+    con = duckdb.connect(str(wh), read_only=True)
+    before = dict(con.execute("SELECT extension_stiffness_n_per_m, any_value(calibration_offset_j) FROM predictions"
+                              " WHERE starts_with(sweep_name, 'protocol:') GROUP BY 1").fetchall())
+    con.close()
+    assert len(before) == 2 and all(v is not None and abs(v) < 100 for v in before.values())
+
+    res = run_cli("predict", str(ROOT / "protocols" / "sand-soft-springs.toml"), "--warehouse", str(wh))
+    assert res.returncode == 0, res.stderr
+    assert "no measured CE experiments of these conditions yet: raw predictions only" in res.stdout
+    revised = tmp_path / "revised.toml"
+    revised.write_text(PROTOCOL_PATH.read_text(encoding="utf-8").replace("height_margin_mm = 10.0",
+                                                                         "height_margin_mm = 8.0"))
+    res = run_cli("predict", str(revised), "--warehouse", str(wh))
+    assert res.returncode == 0, res.stderr
+    con = duckdb.connect(str(wh), read_only=True)
+    sand = con.execute("SELECT count(*), count(calibrated_joules) FROM predictions"
+                       " WHERE starts_with(sweep_name, 'protocol:sand-soft-springs@')").fetchone()
+    again = dict(con.execute(
+        "SELECT p.extension_stiffness_n_per_m, any_value(calibration_offset_j) FROM predictions p"
+        " JOIN conditions c USING (condition_id) JOIN protocols r ON r.protocol_id = c.protocol_id"
+        " WHERE r.source_path = ? GROUP BY 1", [str(revised)]).fetchall())
+    con.close()
+    assert sand == (9, 0)
+    assert again.keys() == before.keys() and all(abs(again[k] - before[k]) < 1e-9 for k in before)
