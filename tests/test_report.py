@@ -345,3 +345,18 @@ def test_verdicts_name_cells_without_a_confidence_interval_and_never_print_nan()
     assert none_above.answer == "not shown" and none_above.sentence == (
         "Not shown: in none of the 6 foot x stiffness cells is the 95% CI of the saving above zero; in 4 the "
         "interval includes zero; 1 has no bounded 95% CI; in 1 no saving could be computed (savings 1.0 %).")
+
+
+def test_report_out_naming_a_file_is_one_line_naming_it(tmp_path: Path):
+    import shutil
+
+    run = small_demo()
+    assert run.returncode == 0, run.stderr[-2000:]
+    copy = tmp_path / "wh.duckdb"
+    shutil.copy(run.warehouse, copy)
+    taken = tmp_path / "report.html"
+    taken.write_text("an earlier report\n")
+    proc = run_cli("report", "--format", "html", "--out", str(taken), "--warehouse", str(copy), cwd=tmp_path)
+    assert proc.returncode == 1, proc.stderr
+    assert proc.stderr.strip() == f"error: {taken}: --out must name a folder for the report files, and this is a file"
+    assert taken.read_text() == "an earlier report\n"

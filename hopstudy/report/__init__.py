@@ -119,6 +119,9 @@ def build_report(wh, formats: Sequence[str] | str = ("html", "pdf"), out_dir: st
     """Collect the study from `wh` and write `<stem>.html` and/or `<stem>.pdf` into `out_dir`
     (stem default: `report-<study name>`). Returns the paths, the section headings and timings."""
     chosen = parse_formats(formats)
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise HopstudyError(f"{out}: --out must name a folder for the report files, and this is a file")
     with _earlier_objects_frozen():
         return _build_report(wh, chosen, out_dir, stem, now)
 
