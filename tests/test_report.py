@@ -360,3 +360,16 @@ def test_report_out_naming_a_file_is_one_line_naming_it(tmp_path: Path):
     assert proc.returncode == 1, proc.stderr
     assert proc.stderr.strip() == f"error: {taken}: --out must name a folder for the report files, and this is a file"
     assert taken.read_text() == "an earlier report\n"
+
+
+def test_factors_sentence_counts_one_ad_gain_and_no_ce_as_the_protocol_has_them():
+    from hopstudy.protocol import load_protocol
+    from hopstudy.report.content import _factors_text
+
+    paper = load_protocol(PROTOCOL_PATH)
+    one = paper.model_copy(update={"factors": paper.factors.model_copy(update={"ad_gains": [150],
+                                                                                "include_ce": False})})
+    text = _factors_text(one, 4)
+    assert "x 1 controller setting (AD gain 150 (518 kg/s); 3.32 x gain + 19.67 kg/s) = 4 conditions." in text, text
+    assert "CE" not in text
+    assert "(CE and AD gains 50 (186 kg/s), 100" in _factors_text(paper, 24)

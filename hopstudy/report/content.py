@@ -163,8 +163,9 @@ def _factors_text(protocol: Protocol, n_conditions: int) -> str:
     return (f"{plural(len(f.foot_radius_m), 'foot radius', 'foot radii')} ({feet}) x "
             f"{plural(len(f.extension_gains), 'extension gain')} ({gains}; "
             f"{k.slope_n_per_m:g} x gain + {k.intercept_n_per_m:g} N/m) x "
-            f"{plural(controllers, 'controller setting')} ({'CE and ' if f.include_ce else ''}AD gains {ads}; "
-            f"{d.slope_kg_per_s:g} x gain + {d.intercept_kg_per_s:g} kg/s; CE has no AD term) = "
+            f"{plural(controllers, 'controller setting')} ({'CE and ' if f.include_ce else ''}"
+            f"{'AD gain' if len(f.ad_gains) == 1 else 'AD gains'} {ads}; "
+            f"{d.slope_kg_per_s:g} x gain + {d.intercept_kg_per_s:g} kg/s{'; CE has no AD term' if f.include_ce else ''}) = "
             f"{plural(n_conditions, 'condition')}.")
 
 
