@@ -85,3 +85,16 @@ def test_predict_calibrates_only_on_the_measurements_of_its_own_design(tmp_path)
     con.close()
     assert sand == (9, 0)
     assert again.keys() == before.keys() and all(abs(again[k] - before[k]) < 1e-9 for k in before)
+
+
+def test_a_grid_naming_a_column_twice_is_refused_in_one_line(tmp_path):
+    """pandas would rename the second `foot_radius_m` to `foot_radius_m.1` and the sweep would run on the
+    first without a word; spaces around a name do not make it another column."""
+    for header in ("foot_radius_m,extension_stiffness_n_per_m,foot_radius_m",
+                   "foot_radius_m,extension_stiffness_n_per_m, foot_radius_m"):
+        grid = tmp_path / "twice.csv"
+        grid.write_text(f"{header}\n0.038,835.36,0.051\n")
+        out = tmp_path / "out.csv"
+        res = run_cli("sweep", str(grid), "--out", str(out), "--no-store")
+        assert res.returncode == 1 and not out.exists(), res.stdout + res.stderr
+        assert res.stderr.strip() == f"error: {grid}:1: column(s) foot_radius_m named more than once in the header"

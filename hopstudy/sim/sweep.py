@@ -8,6 +8,7 @@ RESULT_COLUMNS.
 
 from __future__ import annotations
 
+import csv
 import io
 import math
 import os
@@ -133,6 +134,7 @@ def read_grid(path: str | Path) -> pd.DataFrame:
 
     path = Path(path)
     data = read_grid_bytes(path)
+    _refuse_repeated_columns(path, data)
     try:
         grid = pd.read_csv(io.BytesIO(data), dtype=str, keep_default_na=False, skipinitialspace=True)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
@@ -144,6 +146,16 @@ def read_grid(path: str | Path) -> pd.DataFrame:
             grid[column] = np.array([grid_number(cell) for cell in grid[column]], dtype=np.float64)
     grid.attrs["source"] = str(path)
     return grid
+
+
+def _refuse_repeated_columns(path: Path, data: bytes) -> None:
+    """A column named twice in the header is refused: pandas would rename the second (`foot_radius_m.1`)
+    and the sweep would silently run on the first."""
+    first = data.decode("utf-8-sig", errors="replace").splitlines()[:1]
+    names = [name.strip() for name in next(csv.reader(first), [])]
+    repeated = sorted({name for name in names if name and names.count(name) > 1})
+    if repeated:
+        raise HopstudyError(f"{path}:1: column(s) {', '.join(repeated)} named more than once in the header")
 
 
 def read_grid_bytes(path: Path) -> bytes:
