@@ -507,6 +507,18 @@ def _passive(ctx: _Context, raw: Raw) -> FileResult:
 
 # -- experiment sheet -------------------------------------------------------------------------
 
+def _passive_not_in_force(ctx: _Context) -> list[str]:
+    """A warning for each calibration file this ingest stored whose fit is not the one in force (a
+    correction that changes no energy must say so)."""
+    stored = [f.path for f in ctx.done.values() if f.kind == "passive" and f.outcome != "unchanged"]
+    in_force = ingest_sql.passive_fit_in_force(ctx.wh) if stored else None
+    if not in_force:
+        return []
+    return [f"{path}: its passive-draw fit is not the one in force: {in_force[0]} (calibrated up to"
+            f" {_day(in_force[1])}) is; the current calibration file with the latest date is used, then the last"
+            " path in order" for path in stored if path != in_force[0]]
+
+
 def _given(value) -> bool:
     """A filled-in cell (not None, NaN or empty)."""
     import pandas as pd
@@ -875,6 +887,7 @@ def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: s
         for path in ingest_sql.current_paths(wh, "passive"):
             if path not in ctx.done and Path(path).exists():
                 attempt(path, lambda path=path: _ingest_one(ctx, Path(path), "passive"))
+    ctx.warnings.extend(_passive_not_in_force(ctx))
     pva = [dict(zip(PLAN_VS_ACTUAL_COLUMNS, r)) for r in plan_vs_actual_rows(wh)]
     missing = tuple(r["experiment_id"] for r in pva if r["status"] == "missing")
     unplanned = tuple(r["experiment_id"] for r in pva if r["status"] == "unplanned")

@@ -133,6 +133,7 @@ def supersede(wh: Warehouse, path: str) -> list[str]:
     gone = [r[0] for r in wh.con.execute(
         "SELECT s FROM (SELECT unnest(?::TEXT[]) AS s) WHERE s NOT IN"
         " (SELECT sha256 FROM raw_files WHERE status = 'current')", [shas]).fetchall()]
+    _leave_path(wh, path, [s for s in shas if s not in gone])
     if not gone:
         return shas
     for table in _DERIVED:
@@ -146,6 +147,22 @@ def supersede(wh: Warehouse, path: str) -> list[str]:
     wh.con.execute("UPDATE jump_detections SET stale = TRUE WHERE source_sha256 IN (SELECT unnest(?::TEXT[]))"
                    " AND NOT stale", [gone])
     return shas
+
+
+def _leave_path(wh: Warehouse, path: str, shas: list[str]) -> None:
+    """Superseded bytes still current under another path (a copy): the rows that name this path as
+    their source are no longer current (a charge and a passive fit are stored per path, so the copy has
+    its own), and the sheet rows these bytes hold now come from the copy (its rows were matched to them)."""
+    if not shas:
+        return
+    for table in ("charges", "passive_fits"):
+        wh.con.execute(f"UPDATE {table} SET status = 'stale' WHERE path = ? AND status = 'current'"
+                       " AND source_sha256 IN (SELECT unnest(?::TEXT[]))", [path, shas])
+    wh.con.execute(
+        "UPDATE experiments_raw AS e SET sheet_path = (SELECT min(r.path) FROM raw_files r WHERE r.kind = 'sheet'"
+        " AND r.status = 'current' AND r.sha256 = e.source_sha256)"
+        " WHERE e.sheet_path = ? AND e.status = 'current' AND e.source_sha256 IN (SELECT unnest(?::TEXT[]))",
+        [path, shas])
 
 
 _INPUTS_SHA = ("experiment_inputs_sha256(experiment_id, date, starts, jumps, duration_min, sheet_charged_mah,"
@@ -195,6 +212,13 @@ def retire_passive_rows(wh: Warehouse, passive_sha256: str) -> None:
     for table in ("passive_fits", "passive_calibrations"):
         wh.con.execute(f"UPDATE {table} SET status = 'stale' WHERE source_sha256 = ? AND status = 'current'",
                        [passive_sha256])
+
+
+def passive_fit_in_force(wh: Warehouse) -> tuple[str, object] | None:
+    """(path, latest calibration date) of the calibration file whose fit is in force, if any."""
+    return wh.con.execute(
+        "SELECT f.path, (SELECT max(p.date) FROM passive_calibrations p WHERE p.source_sha256 = f.source_sha256"
+        " AND p.status = 'current') FROM passive_fit_current f").fetchone()
 
 
 def charge_decision(wh: Warehouse, charger_sha256: str, flag_reason: str) -> str | None:
