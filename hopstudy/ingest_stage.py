@@ -968,38 +968,65 @@ def _shown(value) -> str:
     return str(value)
 
 
+_SAME_RUN = (("sheet_path", "line_no", "inputs_sha256"), ("sheet_path", "inputs_sha256"), ("sheet_path", "line_no"))
+
+
+def _paired_runs(before: dict[tuple[str, int], dict], after: dict[tuple[str, int], dict]):
+    """The runs of each experiment before and after an ingest, paired by what they are (sheet, line and
+    inputs; then sheet and inputs, for a row that moved; then sheet and line, for a corrected row; then
+    the one run left on each side), not by run number, which a run added or removed before them shifts.
+    Returns (pairs, added, removed)."""
+    pairs, added, removed = [], [], []
+    for exp in dict.fromkeys(k[0] for k in [*after, *before]):
+        olds = [k for k in before if k[0] == exp]
+        news = [k for k in after if k[0] == exp]
+        for cols in _SAME_RUN:
+            for old in list(olds):
+                new = next((n for n in news if all(_shown(before[old][c]) == _shown(after[n][c]) for c in cols)),
+                           None)
+                if new is not None:
+                    pairs.append((old, new))
+                    olds.remove(old)
+                    news.remove(new)
+        if len(olds) == 1 and len(news) == 1:
+            pairs.append((olds.pop(), news.pop()))
+        removed += olds
+        added += news
+    return pairs, added, removed
+
+
 def describe_changes(before: dict[tuple[str, int], dict], after: dict[tuple[str, int], dict]) -> tuple[str, ...]:
     """What an ingest changed in the `experiments` view (two `experiments_snapshot`s), experiment by
     experiment: added and removed runs, changed cells (old -> new), replaced charger or pot logs. A
     passive-fit change that moves every experiment is said once."""
     out = []
-    added = [k for k in after if k not in before]
-    removed = [k for k in before if k not in after]
+    pairs, added, removed = _paired_runs(before, after)
+    several = {k[0] for k in [*before, *after] if k[1] > 1}
 
     def runs(keys) -> str:
-        return ", ".join(e if r == 1 else f"{e} (run {r})" for e, r in keys)
+        return ", ".join(f"{e} (run {r})" if e in several else e for e, r in keys)
 
     if added:
         out.append(f"{len(added)} experiment run(s) added: {runs(added)}")
     if removed:
         out.append(f"{len(removed)} experiment run(s) no longer on any sheet: {runs(removed)}")
-    both = [k for k in after if k in before]
 
-    def moved(k, col) -> bool:
-        return _shown(before[k][col]) != _shown(after[k][col])
+    def moved(pair, col) -> bool:
+        return _shown(before[pair[0]][col]) != _shown(after[pair[1]][col])
 
-    passive_moved = [k for k in both if moved(k, "passive_mah")]
-    skip = {"passive_mah", "joules_per_jump"} if 1 < len(passive_moved) == len(both) else set()
+    passive_moved = [p for p in pairs if moved(p, "passive_mah")]
+    skip = {"passive_mah", "joules_per_jump"} if 1 < len(passive_moved) == len(pairs) else set()
     if skip:
-        out.append(f"passive-draw fit changed: passive mAh of all {len(both)} experiment runs recomputed")
-    for k in both:
-        parts = [f"{label} {_shown(before[k][col])} -> {_shown(after[k][col])}" for col, label in _WATCHED
-                 if col not in skip and moved(k, col)]
-        if moved(k, "charger_sha256"):
+        out.append(f"passive-draw fit changed: passive mAh of all {len(pairs)} experiment runs recomputed")
+    for pair in pairs:
+        old, new = before[pair[0]], after[pair[1]]
+        parts = [f"{label} {_shown(old[col])} -> {_shown(new[col])}" for col, label in _WATCHED
+                 if col not in skip and moved(pair, col)]
+        if moved(pair, "charger_sha256"):
             parts.append("charger log replaced")
-        if moved(k, "pot_sha256"):
+        if moved(pair, "pot_sha256"):
             parts.append("pot log replaced (run `hopstudy jumps`: only jumps whose samples changed go back to"
                          " pending)")
         if parts:
-            out.append(f"{runs([k])}: " + "; ".join(parts))
+            out.append(f"{runs([pair[1]])}: " + "; ".join(parts))
     return tuple(out)

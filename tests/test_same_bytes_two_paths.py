@@ -173,3 +173,23 @@ def test_a_corrected_calibration_that_is_not_the_fit_in_force_says_so(tmp_path):
     again = ingest_paths(wh, [copy], protocol=PROTOCOL)
     assert not [w for w in again.warnings if "passive" in w]
     wh.close()
+
+
+def test_a_copied_study_corrected_in_its_new_folder_says_a_run_was_added_not_that_the_old_one_changed(tmp_path):
+    root = _lab(tmp_path / "raw")
+    wh = _warehouse(tmp_path / "w.duckdb")
+    ingest_paths(wh, [root / "sheet.csv", root / "passive.csv"], protocol=PROTOCOL)
+    moved = tmp_path / "a-copy"
+    shutil.copytree(root, moved)
+    first = ingest_paths(wh, [moved / "sheet.csv"], protocol=PROTOCOL)
+    assert first.changes == () and first.repeated_runs == ()
+    sheet = moved / "sheet.csv"
+    sheet.write_text(sheet.read_text(encoding="utf-8").replace("D01-E02,2021-03-01,102,", "D01-E02,2021-03-01,110,"),
+                     encoding="utf-8")
+    rep = ingest_paths(wh, [sheet], protocol=PROTOCOL)
+    assert rep.changes == ("1 experiment run(s) added: D01-E02 (run 1)",)
+    assert rep.repeated_runs == ("D01-E02",) and "repeated runs (each counted): D01-E02 x2" in rep.warnings
+    rows = wh.query_df("SELECT run, charged_mah, sheet_path FROM experiments WHERE experiment_id = 'D01-E02'"
+                       " ORDER BY run")
+    assert rows.values.tolist() == [[1, 110.0, str(sheet)], [2, 102.0, str(root / "sheet.csv")]]
+    wh.close()
