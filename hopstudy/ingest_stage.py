@@ -693,11 +693,39 @@ def _links_changed(ctx: _Context, raw: Raw, kind: str = "sheet") -> bool:
                for path, sha in ingest_sql.linked_logs(ctx.wh, kind, raw.sha256))
 
 
+def _logs_held_elsewhere(ctx: _Context, raw: Raw) -> None:
+    """Take in, as new versions, the charger and pot logs this sheet names whose bytes changed on disk
+    while the rows naming them are held by another current sheet (a copy of this one whose rows matched
+    this one's): stored as when the log itself is ingested, its rows relinked, so the change is neither
+    missed (this sheet holds no row naming the log) nor refused as a second use of the log."""
+    if len(ingest_sql.current_paths(ctx.wh, "sheet")) < 2:
+        return
+    from hopstudy.ingest.sheet import read_table
+
+    held = ingest_sql.current_version(ctx.wh, raw.path)
+    own = {p for p, _ in ingest_sql.linked_logs(ctx.wh, "sheet", held[0])} if held else set()
+    for line, cells in read_table(raw.data, raw.path, RowErrors()).rows:
+        for column, kind in (("charger_log", "charger"), ("pot_log", "pot")):
+            if not cells.get(column):
+                continue
+            try:
+                path = _linked(ctx, raw, {column: cells[column], "line_no": line}, column)
+            except HopstudyError:
+                continue  # refused by name where the sheet's rows are read, if it is this sheet's to hold
+            stored = ingest_sql.current_version(ctx.wh, str(path))
+            if str(path) in own or str(path) in ctx.done or stored is None or _file_sha256(str(path)) == stored[0]:
+                continue
+            log_raw = read_raw(path, kind)
+            ctx.done[log_raw.path] = (_pot(ctx, log_raw, cells.get("experiment_id")) if kind == "pot"
+                                      else _charger(ctx, log_raw))
+
+
 def _sheet(ctx: _Context, raw: Raw) -> FileResult:
     import pandas as pd
 
     from hopstudy.ingest.sheet import read_sheet
 
+    _logs_held_elsewhere(ctx, raw)
     done = _unchanged(ctx, raw, "sheet")
     if done and not _links_changed(ctx, raw):
         return done

@@ -193,3 +193,22 @@ def test_a_copied_study_corrected_in_its_new_folder_says_a_run_was_added_not_tha
                        " ORDER BY run")
     assert rows.values.tolist() == [[1, 110.0, str(sheet)], [2, 102.0, str(root / "sheet.csv")]]
     wh.close()
+
+
+def test_a_log_changed_on_disk_is_taken_in_when_its_row_is_held_by_a_copy_of_the_sheet(tmp_path):
+    root, wh, copy = _copied(tmp_path, "sheet.csv", "sheet-copy.csv")
+    sheet = root / "sheet.csv"
+    sheet.write_text(sheet.read_text(encoding="utf-8").replace("D01-E02,2021-03-01,102,", "D01-E02,2021-03-01,108,"),
+                     encoding="utf-8")
+    ingest_paths(wh, [sheet], protocol=PROTOCOL)
+    write_icharger(root / "charger" / "E01.txt", 110, seed=2)
+    rep = ingest_paths(wh, [sheet], protocol=PROTOCOL)
+    assert {Path(f.path).name: f.outcome for f in rep.files if f.outcome != "unchanged"} == {"E01.txt": "new_version"}
+    assert rep.changes == ("D01-E01: charge mAh 104 -> 110; J/jump 41.2766 -> 54.5822; charger log replaced",)
+    rows = wh.query_df("SELECT charged_mah, joules_per_jump, sheet_path FROM experiments WHERE experiment_id = 'D01-E01'")
+    assert rows.values.tolist() == [[110.0, pytest.approx((110 - _passive_at(POINTS, 12)) * 3.6 * 15.4 / 25,
+                                                          rel=1e-12), str(copy)]]
+    again = ingest_paths(wh, [sheet, copy], protocol=PROTOCOL)
+    assert {f.outcome for f in again.files} == {"unchanged"} and again.changes == ()
+    _same_as_fresh(wh, [sheet, root / "passive.csv", copy], tmp_path)
+    wh.close()
