@@ -465,6 +465,13 @@ def _exclusion(flag: str | None, decision: str | None) -> str | None:
     return f"charge rejected: {flag}" if decision == "rejected" else f"charge flagged, pending review: {flag}"
 
 
+def _store_fit(wh: Warehouse, sha256: str, fit: dict, points: pd.DataFrame) -> None:
+    """Inside a transaction: the fit and points of these calibration bytes replace the ones stored, for
+    every path the bytes are current under (a copy's fit is the same fit of the same points)."""
+    ingest_sql.retire_passive_rows(wh, sha256)
+    ingest_sql.insert_passive(wh, sha256, ingest_sql.current_paths_with(wh, "passive", sha256), fit, points)
+
+
 def _passive(ctx: _Context, raw: Raw) -> FileResult:
     done = _unchanged(ctx, raw, "passive")
     if done and not _links_changed(ctx, raw, "passive"):
@@ -496,12 +503,10 @@ def _passive(ctx: _Context, raw: Raw) -> FileResult:
             ctx.done[log_raw.path] = _store_charger(ctx, log_raw, log)
     with ctx.wh.transaction():
         if done:
-            ingest_sql.retire_passive_rows(ctx.wh, raw.sha256)
             outcome, version = "relinked", done.version
         else:
             outcome, version = _begin_version(ctx, raw, "passive", lines_total, 0)
-        ingest_sql.insert_passive(ctx.wh, raw.sha256, raw.path,
-                                  fit.as_dict() | {"protocol_id": protocol.protocol_id}, points)
+        _store_fit(ctx.wh, raw.sha256, fit.as_dict() | {"protocol_id": protocol.protocol_id}, points)
     return FileResult(raw.path, "passive", raw.sha256, outcome, version, lines_total, 0)
 
 
@@ -847,15 +852,15 @@ def refit_passive_naming(wh: Warehouse, charger_sha256: str) -> list[str]:
     ctx = _Context(wh, None, None, None)
     protocol = _protocol(ctx)
     refitted = []
-    for sha256, path in ingest_sql.passive_files_naming(wh, charger_sha256):
+    for sha256 in ingest_sql.passive_files_naming(wh, charger_sha256):
         points = ingest_sql.passive_points(wh, sha256)
         points["excluded_reason"] = [_exclusion(f, d) for f, d in zip(points["charge_flag"], points["charge_decision"])]
-        fit = _fit_points(points, protocol, path)
+        paths = ingest_sql.current_paths_with(wh, "passive", sha256)
+        fit = _fit_points(points, protocol, paths[0])
         with wh.transaction():
-            ingest_sql.retire_passive_rows(wh, sha256)
-            ingest_sql.insert_passive(wh, sha256, path, fit.as_dict() | {"protocol_id": protocol.protocol_id}, points)
-        refitted.append(path)
-    return refitted
+            _store_fit(wh, sha256, fit.as_dict() | {"protocol_id": protocol.protocol_id}, points)
+        refitted += paths
+    return sorted(refitted)
 
 
 def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: str | None = None,

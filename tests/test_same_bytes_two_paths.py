@@ -212,3 +212,41 @@ def test_a_log_changed_on_disk_is_taken_in_when_its_row_is_held_by_a_copy_of_the
     assert {f.outcome for f in again.files} == {"unchanged"} and again.changes == ()
     _same_as_fresh(wh, [sheet, root / "passive.csv", copy], tmp_path)
     wh.close()
+
+
+def _calibrated_by_logs(root: Path) -> Path:
+    """A calibration read from charger logs, the 60-minute one ending far from the storage voltage
+    (flagged, out of the fit until accepted)."""
+    root.mkdir(parents=True)
+    lines = ["date,duration_min,charged_mah,charger_log"]
+    for n, (minutes, mah) in enumerate(POINTS):
+        write_icharger(root / f"p{minutes}.txt", mah, seed=n, target_v=16.8 if minutes == 60 else 15.4)
+        lines.append(f"2021-02-26,{minutes},,p{minutes}.txt")
+    (root / "passive.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return root / "passive.csv"
+
+
+def test_accepting_a_charge_refits_a_copied_calibration_once_per_path_from_its_own_points(tmp_path):
+    from hopstudy.review.charges import accept_charge
+
+    fits = "SELECT path, n, a_mah, b_mah_per_min, se_b, pi_low, pi_high FROM passive_fits WHERE status = 'current'"
+    alone = _warehouse(tmp_path / "alone.duckdb")
+    passive = _calibrated_by_logs(tmp_path / "raw")
+    ingest_paths(alone, [passive], protocol=PROTOCOL)
+    accept_charge(alone, str(tmp_path / "raw" / "p60.txt"), "ana", "pack is fine")
+    want = alone.query_df(fits)
+    alone.close()
+    assert want["n"].tolist() == [6]
+    copy = tmp_path / "raw" / "passive-copy.csv"
+    shutil.copyfile(passive, copy)
+    wh = _warehouse(tmp_path / "w.duckdb")
+    ingest_paths(wh, [passive, copy], protocol=PROTOCOL)
+    decided = accept_charge(wh, str(tmp_path / "raw" / "p60.txt"), "ana", "pack is fine")
+    assert decided.passive_refitted == (str(copy), str(passive))
+    got = wh.query_df(fits + " ORDER BY path")
+    assert got["path"].tolist() == [str(copy), str(passive)]
+    for i in range(2):
+        pd.testing.assert_frame_equal(got.drop(columns="path").iloc[[i]].reset_index(drop=True),
+                                      want.drop(columns="path"))
+    assert wh.con.execute("SELECT count(*) FROM passive_calibrations WHERE status = 'current'").fetchone()[0] == 6
+    wh.close()

@@ -229,12 +229,12 @@ def charge_decision(wh: Warehouse, charger_sha256: str, flag_reason: str) -> str
     return row[0] if row else None
 
 
-def passive_files_naming(wh: Warehouse, charger_sha256: str) -> list[tuple[str, str]]:
-    """(sha256, path) of the current passive-draw calibration files whose current points name this charger log."""
-    return wh.con.execute(
-        "SELECT DISTINCT r.sha256, r.path FROM passive_calibrations p JOIN raw_files r ON r.sha256 = p.source_sha256"
+def passive_files_naming(wh: Warehouse, charger_sha256: str) -> list[str]:
+    """SHA-256 of the current passive-draw calibration files whose current points name this charger log."""
+    return [r[0] for r in wh.con.execute(
+        "SELECT DISTINCT r.sha256 FROM passive_calibrations p JOIN raw_files r ON r.sha256 = p.source_sha256"
         " AND r.kind = 'passive' AND r.status = 'current'"
-        " WHERE p.status = 'current' AND p.charger_sha256 = ? ORDER BY 2", [charger_sha256]).fetchall()
+        " WHERE p.status = 'current' AND p.charger_sha256 = ? ORDER BY 1", [charger_sha256]).fetchall()]
 
 
 def passive_points(wh: Warehouse, passive_sha256: str) -> pd.DataFrame:
@@ -528,14 +528,14 @@ def _insert_keyed(wh: Warehouse, table: str, parts: list[tuple[str, pa.Table | N
                     " FROM _keyed_rows")
 
 
-def insert_passive(wh: Warehouse, sha256: str, path: str, fit: dict, points: pd.DataFrame) -> int:
+def insert_passive(wh: Warehouse, sha256: str, paths: list[str], fit: dict, points: pd.DataFrame) -> None:
+    """The fit of one calibration file's bytes, once for each path they are current under, and its
+    points once (the points, like a charger log's records, belong to the bytes)."""
     cols = ["a_mah", "b_mah_per_min", "r_squared", "se_a", "se_b", "n", "duration_min", "predicted_mah",
             "pi_low", "pi_high", "protocol_id"]
-    fit_id = int(wh.con.execute(
-        f"INSERT INTO passive_fits (source_sha256, path, {', '.join(cols)})"
-        f" VALUES ({', '.join('?' * (len(cols) + 2))}) RETURNING fit_id",
-        [sha256, path] + [fit[c] for c in cols],
-    ).fetchone()[0])
+    for path in paths:
+        wh.con.execute(f"INSERT INTO passive_fits (source_sha256, path, {', '.join(cols)})"
+                       f" VALUES ({', '.join('?' * (len(cols) + 2))})", [sha256, path] + [fit[c] for c in cols])
     frame = points[["line_no", "date", "duration_min", "charged_mah", "charger_path", "charger_sha256", "notes",
                     "excluded_reason"]]
     with wh.registered("_points", frame) as con:
@@ -546,7 +546,13 @@ def insert_passive(wh: Warehouse, sha256: str, path: str, fit: dict, points: pd.
             " charger_path, charger_sha256, notes, 'current', excluded_reason FROM _points",
             [sha256],
         )
-    return fit_id
+
+
+def current_paths_with(wh: Warehouse, kind: str, sha256: str) -> list[str]:
+    """Paths under which these bytes of this kind are current."""
+    return [r[0] for r in wh.con.execute(
+        "SELECT DISTINCT path FROM raw_files WHERE kind = ? AND sha256 = ? AND status = 'current' ORDER BY 1",
+        [kind, sha256]).fetchall()]
 
 
 _EXPERIMENT_COLS = [
