@@ -170,6 +170,8 @@ def _linked(ctx: _Context, raw: Raw, row, column: str) -> Path:
         allowed = " or ".join(str(r) for r in roots)
         raise HopstudyError(f"{raw.path}:{row['line_no']}: {column} {value!r} is {target}, outside the raw folder"
                             f" {allowed}; raw files must lie inside it (or name a wider folder with --raw-root)")
+    if not os.path.lexists(target):
+        raise HopstudyError(f"{raw.path}:{row['line_no']}: {column} {value!r}: no such file ({target})")
     return target
 
 

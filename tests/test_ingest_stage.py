@@ -184,7 +184,8 @@ def test_plan_vs_actual_shows_missing_repeated_and_reordered(wh, tmp_path, proto
     (lambda r: r.update(starts=0), r"sheet.csv:3: starts must be at least 1, got 0"),
     (lambda r: r.update(date="March 1"), r"sheet.csv:3: date 'March 1' is not an ISO date"),
     (lambda r: r.update(jumps="many"), r"sheet.csv:3: jumps 'many' is not a whole number"),
-    (lambda r: r.update(charger_log="nowhere.txt"), r"nowhere.txt: cannot read"),
+    (lambda r: r.update(charger_log="nowhere.txt"), r"sheet.csv:3: charger_log 'nowhere.txt': no such file \(/.*/nowhere.txt\)$"),
+    (lambda r: r.update(pot_log="pot/D01-E02.log"), r"sheet.csv:3: pot_log 'pot/D01-E02.log': no such file \(/.*/pot/D01-E02.log\)$"),
 ])
 def test_bad_input_is_one_line_error_naming_file_line_reason_and_writes_nothing(wh, tmp_path, protocol, change,
                                                                                 needle):
