@@ -170,6 +170,8 @@ def _linked(ctx: _Context, raw: Raw, row, column: str) -> Path:
         allowed = " or ".join(str(r) for r in roots)
         raise HopstudyError(f"{raw.path}:{row['line_no']}: {column} {value!r} is {target}, outside the raw folder"
                             f" {allowed}; raw files must lie inside it (or name a wider folder with --raw-root)")
+    if not os.path.lexists(target):
+        raise HopstudyError(f"{raw.path}:{row['line_no']}: {column} {value!r}: no such file ({target})")
     return target
 
 
@@ -465,6 +467,13 @@ def _exclusion(flag: str | None, decision: str | None) -> str | None:
     return f"charge rejected: {flag}" if decision == "rejected" else f"charge flagged, pending review: {flag}"
 
 
+def _store_fit(wh: Warehouse, sha256: str, fit: dict, points: pd.DataFrame) -> None:
+    """Inside a transaction: the fit and points of these calibration bytes replace the ones stored, for
+    every path the bytes are current under (a copy's fit is the same fit of the same points)."""
+    ingest_sql.retire_passive_rows(wh, sha256)
+    ingest_sql.insert_passive(wh, sha256, ingest_sql.current_paths_with(wh, "passive", sha256), fit, points)
+
+
 def _passive(ctx: _Context, raw: Raw) -> FileResult:
     done = _unchanged(ctx, raw, "passive")
     if done and not _links_changed(ctx, raw, "passive"):
@@ -496,16 +505,26 @@ def _passive(ctx: _Context, raw: Raw) -> FileResult:
             ctx.done[log_raw.path] = _store_charger(ctx, log_raw, log)
     with ctx.wh.transaction():
         if done:
-            ingest_sql.retire_passive_rows(ctx.wh, raw.sha256)
             outcome, version = "relinked", done.version
         else:
             outcome, version = _begin_version(ctx, raw, "passive", lines_total, 0)
-        ingest_sql.insert_passive(ctx.wh, raw.sha256, raw.path,
-                                  fit.as_dict() | {"protocol_id": protocol.protocol_id}, points)
+        _store_fit(ctx.wh, raw.sha256, fit.as_dict() | {"protocol_id": protocol.protocol_id}, points)
     return FileResult(raw.path, "passive", raw.sha256, outcome, version, lines_total, 0)
 
 
 # -- experiment sheet -------------------------------------------------------------------------
+
+def _passive_not_in_force(ctx: _Context) -> list[str]:
+    """A warning for each calibration file this ingest stored whose fit is not the one in force (a
+    correction that changes no energy must say so)."""
+    stored = [f.path for f in ctx.done.values() if f.kind == "passive" and f.outcome != "unchanged"]
+    in_force = ingest_sql.passive_fit_in_force(ctx.wh) if stored else None
+    if not in_force:
+        return []
+    return [f"{path}: its passive-draw fit is not the one in force: {in_force[0]} (calibrated up to"
+            f" {_day(in_force[1])}) is; the current calibration file with the latest date is used, then the last"
+            " path in order" for path in stored if path != in_force[0]]
+
 
 def _given(value) -> bool:
     """A filled-in cell (not None, NaN or empty)."""
@@ -681,11 +700,39 @@ def _links_changed(ctx: _Context, raw: Raw, kind: str = "sheet") -> bool:
                for path, sha in ingest_sql.linked_logs(ctx.wh, kind, raw.sha256))
 
 
+def _logs_held_elsewhere(ctx: _Context, raw: Raw) -> None:
+    """Take in, as new versions, the charger and pot logs this sheet names whose bytes changed on disk
+    while the rows naming them are held by another current sheet (a copy of this one whose rows matched
+    this one's): stored as when the log itself is ingested, its rows relinked, so the change is neither
+    missed (this sheet holds no row naming the log) nor refused as a second use of the log."""
+    if len(ingest_sql.current_paths(ctx.wh, "sheet")) < 2:
+        return
+    from hopstudy.ingest.sheet import read_table
+
+    held = ingest_sql.current_version(ctx.wh, raw.path)
+    own = {p for p, _ in ingest_sql.linked_logs(ctx.wh, "sheet", held[0])} if held else set()
+    for line, cells in read_table(raw.data, raw.path, RowErrors()).rows:
+        for column, kind in (("charger_log", "charger"), ("pot_log", "pot")):
+            if not cells.get(column):
+                continue
+            try:
+                path = _linked(ctx, raw, {column: cells[column], "line_no": line}, column)
+            except HopstudyError:
+                continue  # refused by name where the sheet's rows are read, if it is this sheet's to hold
+            stored = ingest_sql.current_version(ctx.wh, str(path))
+            if str(path) in own or str(path) in ctx.done or stored is None or _file_sha256(str(path)) == stored[0]:
+                continue
+            log_raw = read_raw(path, kind)
+            ctx.done[log_raw.path] = (_pot(ctx, log_raw, cells.get("experiment_id")) if kind == "pot"
+                                      else _charger(ctx, log_raw))
+
+
 def _sheet(ctx: _Context, raw: Raw) -> FileResult:
     import pandas as pd
 
     from hopstudy.ingest.sheet import read_sheet
 
+    _logs_held_elsewhere(ctx, raw)
     done = _unchanged(ctx, raw, "sheet")
     if done and not _links_changed(ctx, raw):
         return done
@@ -807,15 +854,15 @@ def refit_passive_naming(wh: Warehouse, charger_sha256: str) -> list[str]:
     ctx = _Context(wh, None, None, None)
     protocol = _protocol(ctx)
     refitted = []
-    for sha256, path in ingest_sql.passive_files_naming(wh, charger_sha256):
+    for sha256 in ingest_sql.passive_files_naming(wh, charger_sha256):
         points = ingest_sql.passive_points(wh, sha256)
         points["excluded_reason"] = [_exclusion(f, d) for f, d in zip(points["charge_flag"], points["charge_decision"])]
-        fit = _fit_points(points, protocol, path)
+        paths = ingest_sql.current_paths_with(wh, "passive", sha256)
+        fit = _fit_points(points, protocol, paths[0])
         with wh.transaction():
-            ingest_sql.retire_passive_rows(wh, sha256)
-            ingest_sql.insert_passive(wh, sha256, path, fit.as_dict() | {"protocol_id": protocol.protocol_id}, points)
-        refitted.append(path)
-    return refitted
+            _store_fit(wh, sha256, fit.as_dict() | {"protocol_id": protocol.protocol_id}, points)
+        refitted += paths
+    return sorted(refitted)
 
 
 def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: str | None = None,
@@ -875,6 +922,7 @@ def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: s
         for path in ingest_sql.current_paths(wh, "passive"):
             if path not in ctx.done and Path(path).exists():
                 attempt(path, lambda path=path: _ingest_one(ctx, Path(path), "passive"))
+    ctx.warnings.extend(_passive_not_in_force(ctx))
     pva = [dict(zip(PLAN_VS_ACTUAL_COLUMNS, r)) for r in plan_vs_actual_rows(wh)]
     missing = tuple(r["experiment_id"] for r in pva if r["status"] == "missing")
     unplanned = tuple(r["experiment_id"] for r in pva if r["status"] == "unplanned")
@@ -955,38 +1003,65 @@ def _shown(value) -> str:
     return str(value)
 
 
+_SAME_RUN = (("sheet_path", "line_no", "inputs_sha256"), ("sheet_path", "inputs_sha256"), ("sheet_path", "line_no"))
+
+
+def _paired_runs(before: dict[tuple[str, int], dict], after: dict[tuple[str, int], dict]):
+    """The runs of each experiment before and after an ingest, paired by what they are (sheet, line and
+    inputs; then sheet and inputs, for a row that moved; then sheet and line, for a corrected row; then
+    the one run left on each side), not by run number, which a run added or removed before them shifts.
+    Returns (pairs, added, removed)."""
+    pairs, added, removed = [], [], []
+    for exp in dict.fromkeys(k[0] for k in [*after, *before]):
+        olds = [k for k in before if k[0] == exp]
+        news = [k for k in after if k[0] == exp]
+        for cols in _SAME_RUN:
+            for old in list(olds):
+                new = next((n for n in news if all(_shown(before[old][c]) == _shown(after[n][c]) for c in cols)),
+                           None)
+                if new is not None:
+                    pairs.append((old, new))
+                    olds.remove(old)
+                    news.remove(new)
+        if len(olds) == 1 and len(news) == 1:
+            pairs.append((olds.pop(), news.pop()))
+        removed += olds
+        added += news
+    return pairs, added, removed
+
+
 def describe_changes(before: dict[tuple[str, int], dict], after: dict[tuple[str, int], dict]) -> tuple[str, ...]:
     """What an ingest changed in the `experiments` view (two `experiments_snapshot`s), experiment by
     experiment: added and removed runs, changed cells (old -> new), replaced charger or pot logs. A
     passive-fit change that moves every experiment is said once."""
     out = []
-    added = [k for k in after if k not in before]
-    removed = [k for k in before if k not in after]
+    pairs, added, removed = _paired_runs(before, after)
+    several = {k[0] for k in [*before, *after] if k[1] > 1}
 
     def runs(keys) -> str:
-        return ", ".join(e if r == 1 else f"{e} (run {r})" for e, r in keys)
+        return ", ".join(f"{e} (run {r})" if e in several else e for e, r in keys)
 
     if added:
         out.append(f"{len(added)} experiment run(s) added: {runs(added)}")
     if removed:
         out.append(f"{len(removed)} experiment run(s) no longer on any sheet: {runs(removed)}")
-    both = [k for k in after if k in before]
 
-    def moved(k, col) -> bool:
-        return _shown(before[k][col]) != _shown(after[k][col])
+    def moved(pair, col) -> bool:
+        return _shown(before[pair[0]][col]) != _shown(after[pair[1]][col])
 
-    passive_moved = [k for k in both if moved(k, "passive_mah")]
-    skip = {"passive_mah", "joules_per_jump"} if 1 < len(passive_moved) == len(both) else set()
+    passive_moved = [p for p in pairs if moved(p, "passive_mah")]
+    skip = {"passive_mah", "joules_per_jump"} if 1 < len(passive_moved) == len(pairs) else set()
     if skip:
-        out.append(f"passive-draw fit changed: passive mAh of all {len(both)} experiment runs recomputed")
-    for k in both:
-        parts = [f"{label} {_shown(before[k][col])} -> {_shown(after[k][col])}" for col, label in _WATCHED
-                 if col not in skip and moved(k, col)]
-        if moved(k, "charger_sha256"):
+        out.append(f"passive-draw fit changed: passive mAh of all {len(pairs)} experiment runs recomputed")
+    for pair in pairs:
+        old, new = before[pair[0]], after[pair[1]]
+        parts = [f"{label} {_shown(old[col])} -> {_shown(new[col])}" for col, label in _WATCHED
+                 if col not in skip and moved(pair, col)]
+        if moved(pair, "charger_sha256"):
             parts.append("charger log replaced")
-        if moved(k, "pot_sha256"):
+        if moved(pair, "pot_sha256"):
             parts.append("pot log replaced (run `hopstudy jumps`: only jumps whose samples changed go back to"
                          " pending)")
         if parts:
-            out.append(f"{runs([k])}: " + "; ".join(parts))
+            out.append(f"{runs([pair[1]])}: " + "; ".join(parts))
     return tuple(out)

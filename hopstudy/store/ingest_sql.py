@@ -133,6 +133,7 @@ def supersede(wh: Warehouse, path: str) -> list[str]:
     gone = [r[0] for r in wh.con.execute(
         "SELECT s FROM (SELECT unnest(?::TEXT[]) AS s) WHERE s NOT IN"
         " (SELECT sha256 FROM raw_files WHERE status = 'current')", [shas]).fetchall()]
+    _leave_path(wh, path, [s for s in shas if s not in gone])
     if not gone:
         return shas
     for table in _DERIVED:
@@ -146,6 +147,22 @@ def supersede(wh: Warehouse, path: str) -> list[str]:
     wh.con.execute("UPDATE jump_detections SET stale = TRUE WHERE source_sha256 IN (SELECT unnest(?::TEXT[]))"
                    " AND NOT stale", [gone])
     return shas
+
+
+def _leave_path(wh: Warehouse, path: str, shas: list[str]) -> None:
+    """Superseded bytes still current under another path (a copy): the rows that name this path as
+    their source are no longer current (a charge and a passive fit are stored per path, so the copy has
+    its own), and the sheet rows these bytes hold now come from the copy (its rows were matched to them)."""
+    if not shas:
+        return
+    for table in ("charges", "passive_fits"):
+        wh.con.execute(f"UPDATE {table} SET status = 'stale' WHERE path = ? AND status = 'current'"
+                       " AND source_sha256 IN (SELECT unnest(?::TEXT[]))", [path, shas])
+    wh.con.execute(
+        "UPDATE experiments_raw AS e SET sheet_path = (SELECT min(r.path) FROM raw_files r WHERE r.kind = 'sheet'"
+        " AND r.status = 'current' AND r.sha256 = e.source_sha256)"
+        " WHERE e.sheet_path = ? AND e.status = 'current' AND e.source_sha256 IN (SELECT unnest(?::TEXT[]))",
+        [path, shas])
 
 
 _INPUTS_SHA = ("experiment_inputs_sha256(experiment_id, date, starts, jumps, duration_min, sheet_charged_mah,"
@@ -197,6 +214,13 @@ def retire_passive_rows(wh: Warehouse, passive_sha256: str) -> None:
                        [passive_sha256])
 
 
+def passive_fit_in_force(wh: Warehouse) -> tuple[str, object] | None:
+    """(path, latest calibration date) of the calibration file whose fit is in force, if any."""
+    return wh.con.execute(
+        "SELECT f.path, (SELECT max(p.date) FROM passive_calibrations p WHERE p.source_sha256 = f.source_sha256"
+        " AND p.status = 'current') FROM passive_fit_current f").fetchone()
+
+
 def charge_decision(wh: Warehouse, charger_sha256: str, flag_reason: str) -> str | None:
     """The decision in force on this charger log's charge with this flag ('accepted', 'rejected'), if any."""
     row = wh.con.execute(
@@ -205,12 +229,12 @@ def charge_decision(wh: Warehouse, charger_sha256: str, flag_reason: str) -> str
     return row[0] if row else None
 
 
-def passive_files_naming(wh: Warehouse, charger_sha256: str) -> list[tuple[str, str]]:
-    """(sha256, path) of the current passive-draw calibration files whose current points name this charger log."""
-    return wh.con.execute(
-        "SELECT DISTINCT r.sha256, r.path FROM passive_calibrations p JOIN raw_files r ON r.sha256 = p.source_sha256"
+def passive_files_naming(wh: Warehouse, charger_sha256: str) -> list[str]:
+    """SHA-256 of the current passive-draw calibration files whose current points name this charger log."""
+    return [r[0] for r in wh.con.execute(
+        "SELECT DISTINCT r.sha256 FROM passive_calibrations p JOIN raw_files r ON r.sha256 = p.source_sha256"
         " AND r.kind = 'passive' AND r.status = 'current'"
-        " WHERE p.status = 'current' AND p.charger_sha256 = ? ORDER BY 2", [charger_sha256]).fetchall()
+        " WHERE p.status = 'current' AND p.charger_sha256 = ? ORDER BY 1", [charger_sha256]).fetchall()]
 
 
 def passive_points(wh: Warehouse, passive_sha256: str) -> pd.DataFrame:
@@ -504,14 +528,14 @@ def _insert_keyed(wh: Warehouse, table: str, parts: list[tuple[str, pa.Table | N
                     " FROM _keyed_rows")
 
 
-def insert_passive(wh: Warehouse, sha256: str, path: str, fit: dict, points: pd.DataFrame) -> int:
+def insert_passive(wh: Warehouse, sha256: str, paths: list[str], fit: dict, points: pd.DataFrame) -> None:
+    """The fit of one calibration file's bytes, once for each path they are current under, and its
+    points once (the points, like a charger log's records, belong to the bytes)."""
     cols = ["a_mah", "b_mah_per_min", "r_squared", "se_a", "se_b", "n", "duration_min", "predicted_mah",
             "pi_low", "pi_high", "protocol_id"]
-    fit_id = int(wh.con.execute(
-        f"INSERT INTO passive_fits (source_sha256, path, {', '.join(cols)})"
-        f" VALUES ({', '.join('?' * (len(cols) + 2))}) RETURNING fit_id",
-        [sha256, path] + [fit[c] for c in cols],
-    ).fetchone()[0])
+    for path in paths:
+        wh.con.execute(f"INSERT INTO passive_fits (source_sha256, path, {', '.join(cols)})"
+                       f" VALUES ({', '.join('?' * (len(cols) + 2))})", [sha256, path] + [fit[c] for c in cols])
     frame = points[["line_no", "date", "duration_min", "charged_mah", "charger_path", "charger_sha256", "notes",
                     "excluded_reason"]]
     with wh.registered("_points", frame) as con:
@@ -522,7 +546,13 @@ def insert_passive(wh: Warehouse, sha256: str, path: str, fit: dict, points: pd.
             " charger_path, charger_sha256, notes, 'current', excluded_reason FROM _points",
             [sha256],
         )
-    return fit_id
+
+
+def current_paths_with(wh: Warehouse, kind: str, sha256: str) -> list[str]:
+    """Paths under which these bytes of this kind are current."""
+    return [r[0] for r in wh.con.execute(
+        "SELECT DISTINCT path FROM raw_files WHERE kind = ? AND sha256 = ? AND status = 'current' ORDER BY 1",
+        [kind, sha256]).fetchall()]
 
 
 _EXPERIMENT_COLS = [
