@@ -142,7 +142,10 @@ def test_a_twelve_minute_log_arrives_byte_identical_and_the_live_jumps_are_hopst
 
 
 def test_recording_stops_once_the_protocols_jumps_are_done(bench, tmp_path):
-    log = make_log(tmp_path / "board.log", 4, 60.0)
+    """The board goes on jumping after the four asked for (as a robot left running does): the recording
+    ends after the fourth, long before the log does, however busy the machine."""
+    log = tmp_path / "board.log"
+    truth = write_pot_log(log, "D01-E01", apex_com_m=parametric_apex_com_m(6, 3), seed=3, duration_s=150.0)
     out = tmp_path / "D01-E01.log"
     player, port = replay(log, tmp_path)
     rec = record_pot(port, out, bench, "--jumps", "4")
@@ -154,7 +157,7 @@ def test_recording_stops_once_the_protocols_jumps_are_done(bench, tmp_path):
     assert re.search(r"4 jumps found \(4 expected\); done after", stdout), stdout
     got = body(out.read_bytes())
     assert 0 < len(got) < len(body(log.read_bytes())) and body(log.read_bytes()).startswith(got)
-    assert read_pot_log(out.read_bytes()).t_s[-1] < 60.0
+    assert truth.jumps[3].t_catch_s < read_pot_log(out.read_bytes()).t_s[-1] < truth.jumps[4].t_release_s
     assert ingest_and_segment(bench, tmp_path, out)[1] == 4
 
 
