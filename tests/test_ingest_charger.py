@@ -51,9 +51,9 @@ EXPECTED = sources_table()
 
 
 class _Raw:
-    def __init__(self, path):
+    def __init__(self, path, data: bytes | None = None):
         self.path = str(path)
-        self.data = path.read_bytes()
+        self.data = path.read_bytes() if data is None else data
 
 
 def test_sources_table_lists_every_fixture_and_covers_the_models():
@@ -333,3 +333,21 @@ def test_a_record_field_that_is_not_a_plain_integer_is_damaged_even_with_a_good_
     for odd in (b"1_000", b" 1000", b"+1000"):
         log = read_icharger(line(good) + line(good.replace(b";1000;", b";" + odd + b";")), "odd.txt")
         assert [(n, why) for n, why, _ in log.damaged] == [(2, "a field that is not a plain integer")], odd
+
+
+CHARGES = [e for e in EXPECTED if not e.outcome.startswith("refused")]
+
+
+@pytest.mark.parametrize("exp", CHARGES, ids=[e.name for e in CHARGES])
+def test_a_log_cut_in_the_middle_of_a_record_is_flagged_as_torn(exp):
+    """A real log cut a few bytes into a record near its end (the recording stopped while the charger was
+    sending) gives a smaller charge: it is flagged, naming the torn line, so it waits for review. The same
+    log without only its last line end is not torn: its last record is whole."""
+    data = (REAL / exp.name).read_bytes()
+    cut = data[:data.rfind(b"\n", 0, len(data) - 200) + 25]
+    log = parse_charger(_Raw(REAL / exp.name, cut))
+    n_lines = cut.count(b"\n") + 1
+    assert log.torn_end == n_lines and log.damaged[-1][0] == n_lines
+    assert f"the log ends in a torn record (line {n_lines}, no line end)" in log.check.flag_reason
+    whole = parse_charger(_Raw(REAL / exp.name, data.rstrip(b"\r\n")))
+    assert whole.torn_end is None and whole.check == parse_charger(_Raw(REAL / exp.name)).check

@@ -159,10 +159,12 @@ def _mah(x: float) -> str:
     return f"{x:.0f}" if abs(x - round(x)) < 1e-9 else f"{x:.1f}"
 
 
-def check_charge(run: ChargeRun) -> ChargeCheck | None:
+def check_charge(run: ChargeRun, torn_end: int | None = None) -> ChargeCheck | None:
     """Counter against integrated current for the run's charge (None without a charge phase): flagged when
     they disagree, when the charge is zero or near zero, when the counter drops inside the counted span,
-    or when an earlier charge phase (not followed by a discharge) is left out of the count."""
+    when an earlier charge phase (not followed by a discharge) is left out of the count, or when the log
+    ends in a torn record after the run (`torn_end`: the recording stopped while the charger was sending,
+    so the charge may be cut short)."""
     last = run.last_charge
     if last is None:
         return None
@@ -188,7 +190,18 @@ def check_charge(run: ChargeRun) -> ChargeCheck | None:
         if earlier.counted_mah > CHECK_TOLERANCE_MAH and not any(p.kind == "discharge" for p in later):
             reasons.append(f"an earlier charge phase (lines {earlier.first_line}-{earlier.last_line},"
                            f" {_mah(earlier.counted_mah)} mAh) is not counted")
+    if torn_end is not None and torn_end > run.last_line:
+        reasons.append(f"the log ends in a torn record (line {torn_end}, no line end): the recording may have"
+                       " stopped before the charge finished")
     return ChargeCheck(counter, integral, tuple(reasons))
+
+
+def torn_end_line(data: bytes, n_lines: int, damaged: list[tuple[int, str, str]]) -> int | None:
+    """The last line's number when it is a torn record: the file does not end with a line end and that
+    line is damaged (a complete last record without a line end is not torn)."""
+    if data and not data.endswith((b"\n", b"\r")) and damaged and damaged[-1][0] == n_lines:
+        return n_lines
+    return None
 
 
 def discharge_in_name(path: object) -> str | None:
@@ -212,6 +225,7 @@ class ChargeLog:
     damaged: tuple[tuple[int, str, str], ...] = field(default=())
     records: pd.DataFrame | None = field(default=None, compare=False, repr=False)
     discharge_evidence: str | None = None
+    torn_end: int | None = None  # the line of a torn last record (`torn_end_line`)
 
     @property
     def lines_damaged(self) -> int:
@@ -235,7 +249,7 @@ class ChargeLog:
     @property
     def check(self) -> ChargeCheck | None:
         """The cross-check of the charge this log gives (None when it gives none)."""
-        return check_charge(self.runs[0]) if self.charged_mah is not None else None
+        return check_charge(self.runs[0], self.torn_end) if self.charged_mah is not None else None
 
     @property
     def charge_status(self) -> str:
@@ -499,7 +513,7 @@ def read_icharger(data: bytes, path: object = "<charger log>") -> ChargeLog:
         good_at.append((line_no, run_index))
     return ChargeLog("icharger", model, channel, cell_slots, len(lines), n_records, skipped,
                      _runs(good, good_at), tuple(damaged), _records(good, good_at, other, other_at),
-                     discharge_in_name(path))
+                     discharge_in_name(path), torn_end_line(data, len(lines), damaged))
 
 
 def _runs(good: list[list[int]], good_at: list[tuple[int, int]]) -> tuple[ChargeRun, ...]:

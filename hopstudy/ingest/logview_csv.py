@@ -26,6 +26,7 @@ from hopstudy.ingest.icharger import (
     build_phases,
     discharge_in_name,
     records_frame,
+    torn_end_line,
 )
 
 _UNIT = re.compile(r"\[([^\]]*)\]")
@@ -162,4 +163,4 @@ def read_logview_csv(data: bytes, path: object = "<logview csv>") -> ChargeLog:
         runs.append(ChargeRun(int(r), int(ln[0]), int(ln[-1]), int(sel.sum()), phases, float(rc[-1])))
     records = records_frame(line_no, run_of, time_s=t, battery_v=v, current_a=i, capacity_mah=c)
     return ChargeLog("logview", device, None, None, len(lines), n, 0, tuple(runs), tuple(damaged), records,
-                     evidence)
+                     evidence, torn_end_line(data, len(lines), damaged))
