@@ -160,7 +160,7 @@ def test_review_and_jumps_commands(wh, five_jump_protocol):
     w.close()
     r = run_cli("jumps", "--warehouse", path)
     assert r.returncode == 0 and "5 jumps, 5 flagged" in r.stdout
-    assert f"{log}: 5 jumps found, the protocol expects 25" in r.stdout
+    assert f"{log}: 5 jumps found, 25 expected (the sheet's count for the experiment, else the protocol's)" in r.stdout
     r = run_cli("jumps", "--protocol", str(five_jump_protocol), "--warehouse", path)
     assert r.returncode == 0, r.stderr
     assert "5 jumps, 1 flagged" in r.stdout

@@ -47,4 +47,5 @@ def jumps(
         out.print(f"back to pending review (their samples changed): {shown}{more}", markup=False)
     odd = report.experiments[report.experiments.jumps != report.experiments.expected_jumps]
     for row in odd.itertuples(index=False):
-        out.print(f"{row.path}: {row.jumps} jumps found, the protocol expects {row.expected_jumps}")
+        out.print(f"{row.path}: {row.jumps} jumps found, {row.expected_jumps} expected (the sheet's count for the"
+                  " experiment, else the protocol's)", markup=False)
