@@ -8,8 +8,6 @@ them all. An ingest's read-ahead begins before typer and the command's modules l
 
 from __future__ import annotations
 
-import atexit
-import gc
 import importlib
 import sys
 
@@ -26,8 +24,6 @@ def register(*commands: str) -> None:
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: the command named first on the command line, or all of them (for `--help`,
     a mistyped name), then `common.main`."""
-    if argv is None:  # a process of its own: its exit need not walk every object it made
-        atexit.register(gc.freeze)
     args = list(sys.argv[1:] if argv is None else argv)
     named = next((a for a in args if not a.startswith("-")), None)
     early = early_ingest(args) if named == "ingest" else None
