@@ -36,6 +36,7 @@ from hopstudy.stats import (
 from hopstudy.store import stats_sql
 from hopstudy.store.db import Warehouse
 from hopstudy.store.plan_sql import load_protocol_json
+from hopstudy.versions import design_of, other_design, same_design
 
 NAN = float("nan")
 N_BOOT = 4000
@@ -87,6 +88,28 @@ class AnalysisReport:
     exploratory_tables: tuple[str, ...]
     elapsed_s: float
     tables: Mapping[str, pd.DataFrame] = field(repr=False)
+    versions: tuple[VersionShare, ...] = ()
+
+    @property
+    def pooled_versions(self) -> tuple[VersionShare, ...]:
+        return tuple(v for v in self.versions if v.pooled)
+
+    @property
+    def other_versions(self) -> tuple[VersionShare, ...]:
+        return tuple(v for v in self.versions if not v.pooled)
+
+
+@dataclass(frozen=True)
+class VersionShare:
+    """The experiments of one stored protocol version (every status, and how many are usable) and whether
+    the analysis pooled them: a version of the same design (same condition codes, same physical values per
+    code) is pooled by code; another design is left out, with the reason."""
+
+    protocol_id: str
+    n_experiments: int
+    n_usable: int
+    pooled: bool
+    reason: str = ""
 
 
 @dataclass(frozen=True)
@@ -161,7 +184,8 @@ def analyze(wh: Warehouse, protocol: Protocol | None = None) -> AnalysisReport:
         "planned": sorted(plan.planned), "bootstrap_seed": plan.seed, "n_boot": N_BOOT,
         "n_experiments_used": len(data.used), "n_experiments_excluded": len(data.experiments) - len(data.used),
         "n_jumps_used": len(data.accepted), "elapsed_s": elapsed,
-        "tables": {"rows": table_rows, "notes": note_rows},
+        "tables": {"rows": table_rows, "notes": note_rows,
+                   "protocol_versions": [v.__dict__ for v in data.versions]},
     }
     stats_sql.write_analysis(wh, run, tables)
     return AnalysisReport(
@@ -170,7 +194,21 @@ def analyze(wh: Warehouse, protocol: Protocol | None = None) -> AnalysisReport:
         two_sample_procedure=plan.procedure,
         n_experiments_used=len(data.used), n_experiments_excluded=len(data.experiments) - len(data.used),
         n_jumps_used=len(data.accepted), table_rows=table_rows, note_rows=note_rows,
-        exploratory_tables=tuple(exploratory), elapsed_s=time.perf_counter() - started, tables=tables)
+        exploratory_tables=tuple(exploratory), elapsed_s=time.perf_counter() - started, tables=tables,
+        versions=data.versions)
+
+
+def version_lines(report: AnalysisReport) -> list[str]:
+    """One line naming the stored protocol versions pooled (when more than one), and one line per version
+    of another design whose experiments are not in this analysis, with the reason."""
+    lines = []
+    pooled = report.pooled_versions
+    if len(pooled) > 1:
+        lines.append(f"pooled {len(pooled)} versions of the same design by condition code: "
+                     + ", ".join(f"{v.protocol_id} ({v.n_experiments} experiments)" for v in pooled))
+    lines.extend(f"not in this analysis: {v.n_experiments} experiments ({v.n_usable} usable) of protocol version"
+                 f" {v.protocol_id}, {v.reason}" for v in report.other_versions)
+    return lines
 
 
 def _stored_protocol(wh: Warehouse) -> Protocol:
@@ -188,6 +226,7 @@ def _stored_protocol(wh: Warehouse) -> Protocol:
 @dataclass
 class _Data:
     data_protocol_id: str
+    versions: tuple[VersionShare, ...]
     conditions: pd.DataFrame
     experiments: pd.DataFrame
     used: pd.DataFrame
@@ -222,25 +261,31 @@ def _groups(frame: pd.DataFrame, value: str, ident: str) -> dict[str, _Sample]:
             for cid, sub in frame.groupby("condition_id", sort=False)}
 
 
-def _conditions(wh: Warehouse, protocol: Protocol) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The protocol's conditions and their experiments. When no experiment belongs to this protocol
-    version (a revised analysis plan is a new version), the stored version with the same design
-    (same condition codes) that has the most usable experiments supplies the data."""
-    conds = pd.DataFrame([c.__dict__ for c in protocol.conditions()])
-    exps = stats_sql.load_experiments(wh, conds["condition_id"].tolist())
-    if exps.empty:
-        for pid in stats_sql.protocol_ids_in_use(wh):
-            stored = stats_sql.load_conditions(wh, pid)
-            if sorted(stored["code"]) == sorted(conds["code"]):
-                conds = stored
-                exps = stats_sql.load_experiments(wh, conds["condition_id"].tolist())
-                break
-    return conds.set_index("condition_id", drop=False).rename_axis(None), exps
+def _conditions(wh: Warehouse, protocol: Protocol) -> tuple[pd.DataFrame, pd.DataFrame, dict[str, str],
+                                                             tuple[VersionShare, ...]]:
+    """The conditions the tables name, the experiments of every stored version with the same design
+    (same condition codes with the same physical values) mapped onto them by code, that map (stored
+    condition_id -> the tables' condition_id), and each stored version's share. The conditions are this
+    version's, or, when no experiment belongs to it (a revised analysis plan is a new version), those of
+    the same-design version with the most usable experiments. Versions of another design are not pooled."""
+    own = pd.DataFrame([c.__dict__ for c in protocol.conditions()])
+    counts = stats_sql.experiments_per_version(wh)
+    stored = {pid: own if pid == protocol.protocol_id else stats_sql.load_conditions(wh, pid) for pid, _, _ in counts}
+    records = {pid: frame.to_dict("records") for pid, frame in stored.items()}
+    same, _ = same_design(own.to_dict("records"), records)
+    conds = stored[same[0]] if same and protocol.protocol_id not in same else own
+    same, onto = same_design(conds.to_dict("records"), records)
+    exps = stats_sql.load_experiments(wh, list(onto))
+    exps["condition_id"] = exps["condition_id"].map(onto)
+    ours = design_of(conds.to_dict("records"))
+    shares = tuple(VersionShare(pid, n, ok, pid in same,
+                                "" if pid in same else other_design(design_of(records[pid]), ours))
+                   for pid, n, ok in counts)
+    return conds.set_index("condition_id", drop=False).rename_axis(None), exps, onto, shares
 
 
 def _load(wh: Warehouse, protocol: Protocol) -> _Data:
-    conds, exps = _conditions(wh, protocol)
-    cids = conds["condition_id"].tolist()
+    conds, exps, onto, shares = _conditions(wh, protocol)
     exps["joules_per_jump"] = pd.to_numeric(exps["joules_per_jump"], errors="coerce")
     ok = (exps["status"] == "ok") & np.isfinite(exps["joules_per_jump"].to_numpy(dtype=float, na_value=np.nan))
     used = exps[ok].reset_index(drop=True)
@@ -257,10 +302,14 @@ def _load(wh: Warehouse, protocol: Protocol) -> _Data:
     ad_rows = conds[conds["controller"] == "AD"]
     key = {(r.foot_radius_m, r.extension_gain, None if r.controller == "CE" else r.ad_gain): r.condition_id
            for r in conds.itertuples()}
+    predictions = stats_sql.load_predictions(wh, list(onto))
+    if not predictions.empty:
+        predictions["condition_id"] = predictions["condition_id"].map(onto)
     return _Data(
         data_protocol_id=str(conds["protocol_id"].iloc[0]) if len(conds) else protocol.protocol_id,
+        versions=shares,
         conditions=conds, experiments=exps, used=used, jumps=jumps, accepted=accepted, has_jumps=has_jumps,
-        predictions=stats_sql.load_predictions(wh, cids),
+        predictions=predictions,
         energy=_groups(used, "joules_per_jump", "experiment_id"), apex=_groups(accepted, "apex_m", "jump_id"),
         feet=sorted(conds["foot_radius_m"].unique().tolist()),
         gains=sorted(conds["extension_gain"].unique().tolist(), key=lambda g: protocol.conversions.stiffness(g)),

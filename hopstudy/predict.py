@@ -214,12 +214,18 @@ def predict_protocol(wh: Warehouse | None, protocol, mode: str = "paper", progre
 
 def calibrate_run(wh: Warehouse, pred: pd.DataFrame) -> dict[float, float]:
     """Paper 2.3.1: store per-stiffness offsets making the run's simulated CE match the measured CE
-    means of the run's conditions (or of the same design's stored version); no measurements yet, no
-    offsets (an empty dict)."""
-    from hopstudy.store import sim_sql
+    means of the run's conditions, pooled by code over every stored version of the same design (as
+    `hopstudy analyze` pools them); never another design's, whose medium and bed may differ. No
+    measurements yet, no offsets (an empty dict)."""
+    from hopstudy.store import sim_sql, stats_sql
+    from hopstudy.versions import same_design
 
     conditions = [str(c) for c in pred["condition_id"].dropna().unique()]
-    measured = sim_sql.measured_ce_means(wh, sim_sql.calibration_conditions(wh, conditions))
+    target = sim_sql.conditions_of(wh, conditions)
+    stored = {pid: stats_sql.load_conditions(wh, pid).to_dict("records")
+              for pid, _, _ in stats_sql.experiments_per_version(wh)}
+    onto = same_design(target, stored)[1] if target else {}
+    measured = sim_sql.measured_ce_means(wh, onto)
     if not measured:
         return {}
     offsets = calibration_offsets(pred, measured)

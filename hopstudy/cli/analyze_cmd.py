@@ -19,6 +19,8 @@ def analyze(warehouse: WarehouseOpt = None) -> None:
               f" {report.two_sample_procedure}) in {report.elapsed_s:.2f} s")
     out.print(f"inputs: {report.n_experiments_used} experiments used, {report.n_experiments_excluded} excluded,"
               f" {report.n_jumps_used} accepted jumps; input hash {report.input_hash[:12]}")
+    for line in analysis.version_lines(report):
+        out.print(line)
     for name, rows in report.table_rows.items():
         notes = report.note_rows[name]
         flag = " (exploratory)" if name in report.exploratory_tables else ""

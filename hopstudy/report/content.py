@@ -42,6 +42,7 @@ from hopstudy.report.tables import (
 )
 from hopstudy.report.verdicts import Design, SimulatorInputs, Verdict, all_verdicts, plural
 from hopstudy.store import plan_sql, report_sql
+from hopstudy.versions import same_design
 
 SECTIONS = (
     ("study", "Study and protocol"),
@@ -99,6 +100,24 @@ def _analysis_state(wh) -> tuple[bool | None, str]:
         return True, ("The analysis is stale: data changed after the last `hopstudy analyze`. "
                       "Tables below are from that last run; run `hopstudy analyze` and rebuild the report.")
     return False, ""
+
+
+def _version_caveats(wh) -> list[str]:
+    """What the last analysis said of the stored protocol versions: those it pooled (when more than one)
+    and those of another design it left out."""
+    from hopstudy.store import stats_sql
+
+    last = stats_sql.last_analysis_run(wh)
+    shares = json.loads(last.get("tables_json") or "{}").get("protocol_versions", []) if last else []
+    pooled = [v for v in shares if v["pooled"]]
+    out = []
+    if len(pooled) > 1:
+        out.append(f"The analysis pools the experiments of {len(pooled)} protocol versions of the same design by"
+                   " condition code: " + ", ".join(f"{v['protocol_id']} ({v['n_experiments']} experiments)"
+                                                   for v in pooled) + ".")
+    out.extend(f"Not in this analysis: {v['n_experiments']} experiments of protocol version {v['protocol_id']}"
+               f" ({v['reason']})." for v in shares if not v["pooled"])
+    return out
 
 
 def _ad_or_zero(df: pd.DataFrame) -> pd.Series:
@@ -501,8 +520,10 @@ def _p_column(df: pd.DataFrame | None) -> str:
 
 
 def _predictions_section(wh, known: set[str], energy: pd.DataFrame | None, apex: pd.DataFrame | None,
-                         tables: dict[str, pd.DataFrame | None], alpha: float) -> dict:
+                         tables: dict[str, pd.DataFrame | None], alpha: float, onto: dict[str, str]) -> dict:
     pred = report_sql.latest_predictions(wh, known, "protocol:")
+    if pred is not None and any(s != t for s, t in onto.items()):
+        pred = pred.assign(condition_id=pred["condition_id"].map(lambda c: onto.get(c, c)))
     sweep = report_sql.latest_predictions(wh, known, "figure2")
     if sweep is None:
         sweep = _any_sweep(wh, known)
@@ -753,9 +774,12 @@ def collect(wh, now: datetime) -> dict:
     conds = None if proto is None else report_sql.conditions(wh, proto["protocol_id"])
     protocol = _protocol_section(proto, stored_protocol, conds, plan)
     alpha = float(protocol.get("alpha", 0.05)) if protocol["present"] else 0.05
-    energy = report_sql.energy_by_condition(wh, known)
-    apex = report_sql.apex_by_condition(wh, known)
-    predictions = _predictions_section(wh, known, energy, apex, tables, alpha)
+    onto = (same_design(conds.to_dict("records"), report_sql.conditions_by_version(wh, known))[1]
+            if conds is not None and not conds.empty else {})
+    caveats.extend(_version_caveats(wh))
+    energy = report_sql.energy_by_condition(wh, known, onto)
+    apex = report_sql.apex_by_condition(wh, known, onto)
+    predictions = _predictions_section(wh, known, energy, apex, tables, alpha, onto)
     design = _design(conds, stored_protocol)
     verdicts = _verdicts(design, tables, stored_protocol, alpha, predictions)
     by_key = {v.key: v for v in verdicts}

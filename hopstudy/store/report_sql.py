@@ -63,10 +63,24 @@ def conditions(wh: Warehouse, protocol_id: str | None = None) -> pd.DataFrame:
                           [protocol_id]).df()
 
 
-def energy_by_condition(wh: Warehouse, known: set[str]) -> pd.DataFrame | None:
-    """Per condition: n, mean, SD and SE of joules per jump over experiments whose energy is usable."""
+def _experiments(onto: dict[str, str] | None) -> tuple[str, list]:
+    """The experiments relation, with condition ids moved by `onto` (another version's condition ->
+    the analysed version's of the same code) when it moves any."""
+    moved = {s: t for s, t in (onto or {}).items() if s != t}
+    if not moved:
+        return "experiments", []
+    relation = ("(SELECT * REPLACE (coalesce(m.target_id, x.condition_id) AS condition_id) FROM experiments x"
+                " LEFT JOIN (SELECT unnest(?::VARCHAR[]) AS source_id, unnest(?::VARCHAR[]) AS target_id) m"
+                " ON m.source_id = x.condition_id)")
+    return relation, [list(moved), list(moved.values())]
+
+
+def energy_by_condition(wh: Warehouse, known: set[str], onto: dict[str, str] | None = None) -> pd.DataFrame | None:
+    """Per condition: n, mean, SD and SE of joules per jump over experiments whose energy is usable;
+    experiments of the conditions `onto` maps count for the condition they are mapped to."""
     if "experiments" not in known:
         return None
+    experiments, params = _experiments(onto)
     return wh.con.execute(
         "SELECT c.condition_id, c.code, c.study_order, c.foot_radius_m, c.extension_stiffness_n_per_m,"
         " c.controller, c.ad_coefficient_kg_per_s,"
@@ -74,24 +88,34 @@ def energy_by_condition(wh: Warehouse, known: set[str]) -> pd.DataFrame | None:
         " avg(e.joules_per_jump) AS mean_joules_per_jump,"
         " stddev_samp(e.joules_per_jump) AS sd_joules_per_jump,"
         " stddev_samp(e.joules_per_jump) / sqrt(count(e.joules_per_jump)) AS se_joules_per_jump"
-        " FROM conditions c JOIN experiments e USING (condition_id)"
+        f" FROM conditions c JOIN {experiments} e USING (condition_id)"
         " WHERE e.joules_per_jump IS NOT NULL"
-        " GROUP BY ALL ORDER BY c.study_order").df()
+        " GROUP BY ALL ORDER BY c.study_order", params).df()
 
 
-def apex_by_condition(wh: Warehouse, known: set[str]) -> pd.DataFrame | None:
-    """Per condition: accepted jumps' n, mean, SD and SE of apex height (m)."""
+def apex_by_condition(wh: Warehouse, known: set[str], onto: dict[str, str] | None = None) -> pd.DataFrame | None:
+    """Per condition: accepted jumps' n, mean, SD and SE of apex height (m), mapped as `energy_by_condition`."""
     if not {"jumps", "experiments"} <= known:
         return None
+    experiments, params = _experiments(onto)
     return wh.con.execute(
         "SELECT c.condition_id, c.code, c.study_order, c.foot_radius_m, c.extension_stiffness_n_per_m,"
         " c.controller, c.ad_coefficient_kg_per_s,"
         " count(j.apex_m) AS n, avg(j.apex_m) AS mean_apex_m, stddev_samp(j.apex_m) AS sd_apex_m,"
         " stddev_samp(j.apex_m) / sqrt(count(j.apex_m)) AS se_apex_m"
-        " FROM jumps j JOIN (SELECT DISTINCT experiment_id, condition_id FROM experiments) e USING (experiment_id)"
+        f" FROM jumps j JOIN (SELECT DISTINCT experiment_id, condition_id FROM {experiments}) e USING (experiment_id)"
         " JOIN conditions c USING (condition_id)"
         " WHERE j.decision = 'accepted' AND j.apex_m IS NOT NULL"
-        " GROUP BY ALL ORDER BY c.study_order").df()
+        " GROUP BY ALL ORDER BY c.study_order", params).df()
+
+
+def conditions_by_version(wh: Warehouse, known: set[str]) -> dict[str, list[dict]]:
+    """The stored conditions of every protocol version that has experiments, by version."""
+    from hopstudy.store.stats_sql import experiments_per_version, load_conditions
+
+    if not {"experiments", "conditions"} <= known:
+        return {}
+    return {pid: load_conditions(wh, pid).to_dict("records") for pid, _, _ in experiments_per_version(wh)}
 
 
 def jump_decisions(wh: Warehouse, known: set[str]) -> pd.DataFrame | None:

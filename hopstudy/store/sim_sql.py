@@ -140,46 +140,39 @@ def save_calibration(wh, run_id: str, offsets: dict[float, float]) -> int:
     return updated
 
 
-def measured_ce_means(wh, condition_ids: list[str]) -> dict[float, float]:
-    """Measured CE joules per jump by extension stiffness over the experiments of the given conditions
-    (see `calibration_conditions`): the mean over feet of each CE condition's mean over its usable
-    experiments (like the simulated side of the calibration); empty if none."""
-    if not wh.has_relation("experiments") or not condition_ids:
+def measured_ce_means(wh, onto: dict[str, str]) -> dict[float, float]:
+    """Measured CE joules per jump by extension stiffness over the experiments of the conditions `onto` maps
+    (stored condition_id -> the predicted condition of the same code, see `hopstudy.versions.same_design`):
+    the mean over feet of each predicted CE condition's mean over its usable experiments, of every version
+    mapped onto it (like the simulated side of the calibration); empty if none."""
+    if not wh.has_relation("experiments") or not onto:
         return {}
-    wanted = set(condition_ids)
     rows = wh.con.execute(  # no condition filter in SQL: it would change the order the means are summed in
-        "SELECT c.extension_stiffness_n_per_m AS k, c.condition_id, avg(e.joules_per_jump) AS condition_mean"
+        "SELECT c.extension_stiffness_n_per_m AS k, c.condition_id, avg(e.joules_per_jump) AS condition_mean,"
+        " sum(e.joules_per_jump), count(e.joules_per_jump)"
         " FROM experiments e JOIN conditions c USING (condition_id)"
         " WHERE c.controller = 'CE' AND e.status = 'ok' AND e.joules_per_jump IS NOT NULL GROUP BY 1, 2"
         " ORDER BY 1, 2"
     ).fetchall()
+    parts: dict[tuple[float, str], list[tuple[float, float, int]]] = {}
+    for k, cid, mean, total, n in rows:
+        if cid in onto:
+            parts.setdefault((float(k), onto[cid]), []).append((float(mean), float(total), int(n)))
     by_stiffness: dict[float, list[float]] = {}
-    for k, cid, mean in rows:
-        if cid in wanted:
-            by_stiffness.setdefault(float(k), []).append(float(mean))
+    for (k, _), got in parts.items():
+        pooled = got[0][0] if len(got) == 1 else sum(t for _, t, _ in got) / sum(n for _, _, n in got)
+        by_stiffness.setdefault(k, []).append(pooled)
     return {k: sum(means) / len(means) for k, means in by_stiffness.items()}
 
 
-def calibration_conditions(wh, condition_ids: list[str]) -> list[str]:
-    """The conditions whose measurements calibrate a prediction of `condition_ids`: those when any of them
-    has a usable experiment, else the stored protocol version of the same design (same condition codes)
-    with the most usable experiments (a revised protocol), else none: never another study's conditions,
-    whose medium and bed may differ."""
-    from hopstudy.store.stats_sql import protocol_ids_in_use
-
-    if not wh.has_relation("experiments") or not condition_ids:
-        return []
-    used = wh.con.execute("SELECT count(*) FROM experiments WHERE status = 'ok' AND list_contains(?, condition_id)",
-                          [condition_ids]).fetchone()[0]
-    if used:
-        return list(condition_ids)
-    codes = sorted(r[0] for r in wh.con.execute(
-        "SELECT code FROM conditions WHERE list_contains(?, condition_id)", [condition_ids]).fetchall())
-    for pid in protocol_ids_in_use(wh):
-        stored = wh.con.execute("SELECT condition_id, code FROM conditions WHERE protocol_id = ?", [pid]).fetchall()
-        if codes and sorted(code for _, code in stored) == codes:
-            return [cid for cid, _ in stored]
-    return []
+def conditions_of(wh, condition_ids: list[str]) -> list[dict]:
+    """The stored conditions of the given ids, with their codes and physical values."""
+    cur = wh.con.execute(
+        "SELECT protocol_id, condition_id, code, foot_radius_m, extension_gain, extension_stiffness_n_per_m,"
+        " controller, ad_gain, ad_coefficient_kg_per_s FROM conditions WHERE list_contains(?, condition_id)"
+        " ORDER BY protocol_id, study_order", [condition_ids])
+    names = [d[0] for d in cur.description]
+    return [dict(zip(names, row)) for row in cur.fetchall()]
 
 
 _SAMPLE_COLUMNS = ("t_s", "phase", "x_b_m", "x_f_m", "v_b_m_per_s", "v_f_m_per_s", "leg_force_n", "ground_force_n",

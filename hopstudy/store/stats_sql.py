@@ -71,6 +71,19 @@ def protocol_ids_in_use(wh: Warehouse) -> list[str]:
     return [r[0] for r in rows]
 
 
+def experiments_per_version(wh: Warehouse) -> list[tuple[str, int, int]]:
+    """(protocol_id, experiments, usable experiments) of every stored version with experiments, in the
+    order of `protocol_ids_in_use` (versions with none usable last, newest first)."""
+    if not wh.has_relation("experiments"):
+        return []
+    rows = wh.con.execute(
+        "SELECT c.protocol_id, count(*), count(*) FILTER (e.status = 'ok') FROM experiments e"
+        " JOIN conditions c USING (condition_id) JOIN protocols p ON p.protocol_id = c.protocol_id"
+        " GROUP BY c.protocol_id, p.stored_at ORDER BY count(*) FILTER (e.status = 'ok') DESC, p.stored_at DESC"
+    ).fetchall()
+    return [(str(pid), int(n), int(ok)) for pid, n, ok in rows]
+
+
 def newest_protocol_id(wh: Warehouse) -> str | None:
     row = wh.con.execute("SELECT protocol_id FROM protocols ORDER BY stored_at DESC LIMIT 1").fetchone()
     return row[0] if row else None
