@@ -22,6 +22,7 @@ from hopstudy.jumps import segment_all
 from hopstudy.plan import make_plan, store_plan
 from hopstudy.protocol import Protocol, load_protocol
 from hopstudy.review import decisions
+from hopstudy.store import report_sql
 from hopstudy.store.db import Warehouse
 from hopstudy.store.stats_sql import analysis_is_stale, read_result
 from hopstudy.synth.study import write_study
@@ -31,12 +32,12 @@ TITLE = 'title = "Active damping vs compression-extension: joules per jump on 3.
 
 
 def _protocol_file(path: Path, ad_gains: str = "[100, 150]", title: str | None = None) -> Protocol:
-    """A pilot of the paper's design: both feet, gain 400, CE and the given AD gains, 4 jumps."""
+    """A pilot of the paper's design: both feet, gain 400, CE and the given AD gains, 3 experiments each."""
     text = PROTOCOL_PATH.read_text(encoding="utf-8")
     for old, new in (("extension_gains = [400, 300]", "extension_gains = [400]"),
                      ("ad_gains = [50, 100, 150, 200, 250]", f"ad_gains = {ad_gains}"),
                      ("min_experiments_per_condition = 10", "min_experiments_per_condition = 3"),
-                     ("jumps = 25", "jumps = 4"), ('name = "roberts-koditschek-2021"', 'name = "pilot"')):
+                     ('name = "roberts-koditschek-2021"', 'name = "pilot"')):
         assert old in text
         text = text.replace(old, new)
     if title is not None:
@@ -48,7 +49,8 @@ def _protocol_file(path: Path, ad_gains: str = "[100, 150]", title: str | None =
 
 def _write_sheets(raw: Path, plan, protocol: Protocol, seed: int, split_day: int) -> tuple[Path, Path]:
     """The study's files, its sheet split into the days before `split_day` and the days from it on."""
-    write_study(raw, plan, protocol, seed=seed, pot_duration_s=36.0, damage_every=0, charger_share=0.0, workers=1)
+    write_study(raw, plan, protocol, seed=seed, pot_duration_s=17.5, pot_jumps=2, damage_every=0, charger_share=0.0,
+                workers=1)
     sheet = raw / "sheet.csv"
     rows = list(csv.DictReader(io.StringIO(sheet.read_text(encoding="utf-8"))))
     day_of = dict(zip(plan.slots["experiment_id"], plan.slots["day"]))
@@ -70,8 +72,11 @@ def _ingest(wh: Warehouse, protocol: Protocol, *paths: Path) -> None:
 
 
 def _review(wh: Warehouse, protocol: Protocol) -> None:
+    """Segment, and accept every jump (the short pot logs' jumps are flagged for their count)."""
     segment_all(wh, protocol)
     decisions.accept_unflagged(wh, "test")
+    for jump_id in wh.query_df("SELECT jump_id FROM jumps WHERE decision = 'pending' ORDER BY jump_id")["jump_id"]:
+        decisions.accept(wh, jump_id, "test", "short synthetic log: jump count flag expected")
 
 
 def _per_condition(wh: Warehouse) -> dict[str, int]:
@@ -155,6 +160,21 @@ def test_two_versions_of_one_design_are_analysed_together(two_versions):
         t4 = read_result(wh, "table4_savings")
         assert t4["savings_pct"].notna().all() and (t4["n_ad"] + t4["n_ce"]).sum() == total
         assert not analysis_is_stale(wh)
+        energy = report_sql.energy_by_condition(wh, wh.relations(), report_content_onto(wh, s["corrected"]))
+    assert dict(zip(energy["code"], energy["n"])) == s["ref_counts"]
+    done = run_cli("report", "--format", "html", "--out", str(s["root"] / "report"), "--warehouse", str(s["db"]),
+                   cwd=s["root"])
+    assert done.returncode == 0, done.stderr
+    html = next((s["root"] / "report").glob("*.html")).read_text(encoding="utf-8")
+    assert "The analysis pools the experiments of 2 protocol versions of the same design by condition code" in html
+
+
+def report_content_onto(wh: Warehouse, protocol: Protocol) -> dict[str, str]:
+    """The report's map of stored condition ids onto the analysed version's, as `report.content` makes it."""
+    from hopstudy.versions import same_design
+
+    conds = report_sql.conditions(wh, protocol.protocol_id)
+    return same_design(conds.to_dict("records"), report_sql.conditions_by_version(wh, wh.relations()))[1]
 
 
 def test_a_changed_decision_on_the_older_version_makes_the_pooled_analysis_stale(two_versions, tmp_path):
@@ -212,6 +232,11 @@ def test_a_version_of_another_design_is_not_pooled_and_is_named(tmp_path):
         assert [(v.protocol_id, v.n_experiments) for v in report.other_versions] == [(left, counts[left])]
         assert [v.protocol_id for v in report.pooled_versions] == [analysed]
         assert sum(_per_condition(wh).values()) == counts[analysed]
+    done = run_cli("report", "--format", "html", "--out", str(tmp_path / "report"), "--warehouse", str(db),
+                   cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    html = next((tmp_path / "report").glob("*.html")).read_text(encoding="utf-8")
+    assert f"Not in this analysis: {counts[left]} experiments of protocol version {left} (another design: " in html
 
 
 def test_predict_calibrates_on_the_ce_experiments_of_both_versions(two_versions, tmp_path):
