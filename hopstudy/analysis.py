@@ -270,7 +270,8 @@ def _conditions(wh: Warehouse, protocol: Protocol) -> tuple[pd.DataFrame, pd.Dat
     the same-design version with the most usable experiments. Versions of another design are not pooled."""
     own = pd.DataFrame([c.__dict__ for c in protocol.conditions()])
     counts = stats_sql.experiments_per_version(wh)
-    stored = {pid: own if pid == protocol.protocol_id else stats_sql.load_conditions(wh, pid) for pid, _, _ in counts}
+    stored = {pid: own if pid == protocol.protocol_id else frame
+              for pid, frame in stats_sql.conditions_by_version(wh).items()}
     records = {pid: frame.to_dict("records") for pid, frame in stored.items()}
     same, _ = same_design(own.to_dict("records"), records)
     conds = stored[same[0]] if same and protocol.protocol_id not in same else own

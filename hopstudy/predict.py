@@ -222,8 +222,7 @@ def calibrate_run(wh: Warehouse, pred: pd.DataFrame) -> dict[float, float]:
 
     conditions = [str(c) for c in pred["condition_id"].dropna().unique()]
     target = sim_sql.conditions_of(wh, conditions)
-    stored = {pid: stats_sql.load_conditions(wh, pid).to_dict("records")
-              for pid, _, _ in stats_sql.experiments_per_version(wh)}
+    stored = {pid: frame.to_dict("records") for pid, frame in stats_sql.conditions_by_version(wh).items()}
     onto = same_design(target, stored)[1] if target else {}
     measured = sim_sql.measured_ce_means(wh, onto)
     if not measured:

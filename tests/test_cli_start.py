@@ -106,3 +106,16 @@ def test_names_are_printed_as_they_are_never_as_markup(tmp_path, pot_log):
     res = run_cli("ingest", str(odd), "--warehouse", str(wh), cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     assert f"ingested    pot     v1 {odd} (" in res.stdout
+
+
+def test_the_early_reading_knows_every_option_of_ingest_that_takes_a_value():
+    """An option of `ingest` the early reading does not know only costs the head start, silently: keep
+    the two lists the same."""
+    import typer.main
+
+    from hopstudy.cli import _INGEST_VALUES, app
+
+    command = typer.main.get_command(app).commands["ingest"]
+    takes_value = {name for p in command.params if p.param_type_name == "option" and not p.is_flag
+                   for name in p.opts if name.startswith("--")}
+    assert takes_value == set(_INGEST_VALUES)

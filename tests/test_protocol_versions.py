@@ -22,7 +22,7 @@ from hopstudy.jumps import segment_all
 from hopstudy.plan import make_plan, store_plan
 from hopstudy.protocol import Protocol, load_protocol
 from hopstudy.review import decisions
-from hopstudy.store import report_sql
+from hopstudy.store import report_sql, stats_sql
 from hopstudy.store.db import Warehouse
 from hopstudy.store.stats_sql import analysis_is_stale, read_result
 from hopstudy.synth.study import write_study
@@ -174,7 +174,8 @@ def report_content_onto(wh: Warehouse, protocol: Protocol) -> dict[str, str]:
     from hopstudy.versions import same_design
 
     conds = report_sql.conditions(wh, protocol.protocol_id)
-    return same_design(conds.to_dict("records"), report_sql.conditions_by_version(wh, wh.relations()))[1]
+    return same_design(conds.to_dict("records"), {pid: frame.to_dict("records") for pid, frame in
+                                                    stats_sql.conditions_by_version(wh).items()})[1]
 
 
 def test_a_changed_decision_on_the_older_version_makes_the_pooled_analysis_stale(two_versions, tmp_path):

@@ -53,6 +53,12 @@ def _passive_at(points, minutes: float) -> float:
     return float(ym - b * xm + b * Fraction(minutes))
 
 
+def _set_e02_charge(sheet: Path, mah: int) -> None:
+    """Correct D01-E02's charged mAh (102 as written by `_lab`) in this sheet."""
+    sheet.write_text(sheet.read_text(encoding="utf-8").replace("D01-E02,2021-03-01,102,", f"D01-E02,2021-03-01,{mah},"),
+                     encoding="utf-8")
+
+
 def _lab(root: Path) -> Path:
     (root / "charger").mkdir(parents=True)
     write_icharger(root / "charger" / "E01.txt", 104, seed=1)
@@ -141,8 +147,7 @@ def test_a_calibration_corrected_after_a_copy_of_it_was_ingested_is_the_fit_in_f
 def test_a_sheet_corrected_after_a_copy_of_it_was_ingested_cites_the_sheet_each_row_comes_from(tmp_path):
     root, wh, copy = _copied(tmp_path, "sheet.csv", "sheet-copy.csv")
     sheet = root / "sheet.csv"
-    sheet.write_text(sheet.read_text(encoding="utf-8").replace("D01-E02,2021-03-01,102,", "D01-E02,2021-03-01,108,"),
-                     encoding="utf-8")
+    _set_e02_charge(sheet, 108)
     rep = ingest_paths(wh, [sheet], protocol=PROTOCOL)
     assert rep.repeated_runs == ("D01-E02",)
     rows = wh.query_df("SELECT charged_mah, sheet_path, line_no FROM experiments WHERE experiment_id = 'D01-E02'"
@@ -184,8 +189,7 @@ def test_a_copied_study_corrected_in_its_new_folder_says_a_run_was_added_not_tha
     first = ingest_paths(wh, [moved / "sheet.csv"], protocol=PROTOCOL)
     assert first.changes == () and first.repeated_runs == ()
     sheet = moved / "sheet.csv"
-    sheet.write_text(sheet.read_text(encoding="utf-8").replace("D01-E02,2021-03-01,102,", "D01-E02,2021-03-01,110,"),
-                     encoding="utf-8")
+    _set_e02_charge(sheet, 110)
     rep = ingest_paths(wh, [sheet], protocol=PROTOCOL)
     assert rep.changes == ("1 experiment run(s) added: D01-E02 (run 1)",)
     assert rep.repeated_runs == ("D01-E02",) and "repeated runs (each counted): D01-E02 x2" in rep.warnings
@@ -198,8 +202,7 @@ def test_a_copied_study_corrected_in_its_new_folder_says_a_run_was_added_not_tha
 def test_a_log_changed_on_disk_is_taken_in_when_its_row_is_held_by_a_copy_of_the_sheet(tmp_path):
     root, wh, copy = _copied(tmp_path, "sheet.csv", "sheet-copy.csv")
     sheet = root / "sheet.csv"
-    sheet.write_text(sheet.read_text(encoding="utf-8").replace("D01-E02,2021-03-01,102,", "D01-E02,2021-03-01,108,"),
-                     encoding="utf-8")
+    _set_e02_charge(sheet, 108)
     ingest_paths(wh, [sheet], protocol=PROTOCOL)
     write_icharger(root / "charger" / "E01.txt", 110, seed=2)
     rep = ingest_paths(wh, [sheet], protocol=PROTOCOL)

@@ -755,6 +755,8 @@ def _verdicts(design: Design | None, tables: dict[str, pd.DataFrame | None], pro
 
 def collect(wh, now: datetime) -> dict:
     """The template context of the whole report."""
+    from hopstudy.store import stats_sql
+
     known = wh.relations()
     proto, why = report_sql.analysed_protocol(wh, known) if "protocols" in known else (None, "")
     newest = report_sql.latest_protocol(wh) if proto is not None else None
@@ -774,7 +776,8 @@ def collect(wh, now: datetime) -> dict:
     conds = None if proto is None else report_sql.conditions(wh, proto["protocol_id"])
     protocol = _protocol_section(proto, stored_protocol, conds, plan)
     alpha = float(protocol.get("alpha", 0.05)) if protocol["present"] else 0.05
-    onto = (same_design(conds.to_dict("records"), report_sql.conditions_by_version(wh, known))[1]
+    onto = (same_design(conds.to_dict("records"), {pid: frame.to_dict("records") for pid, frame
+                                                    in stats_sql.conditions_by_version(wh).items()})[1]
             if conds is not None and not conds.empty else {})
     caveats.extend(_version_caveats(wh))
     energy = report_sql.energy_by_condition(wh, known, onto)

@@ -109,15 +109,6 @@ def apex_by_condition(wh: Warehouse, known: set[str], onto: dict[str, str] | Non
         " GROUP BY ALL ORDER BY c.study_order", params).df()
 
 
-def conditions_by_version(wh: Warehouse, known: set[str]) -> dict[str, list[dict]]:
-    """The stored conditions of every protocol version that has experiments, by version."""
-    from hopstudy.store.stats_sql import experiments_per_version, load_conditions
-
-    if not {"experiments", "conditions"} <= known:
-        return {}
-    return {pid: load_conditions(wh, pid).to_dict("records") for pid, _, _ in experiments_per_version(wh)}
-
-
 def jump_decisions(wh: Warehouse, known: set[str]) -> pd.DataFrame | None:
     """Counts of jumps by decision and automatic flags, and who decided."""
     if "jumps" not in known:

@@ -61,14 +61,7 @@ def input_hash(wh: Warehouse) -> str:
 
 def protocol_ids_in_use(wh: Warehouse) -> list[str]:
     """Protocols whose conditions have usable experiments, most experiments first, newest on ties."""
-    if not wh.has_relation("experiments"):
-        return []
-    rows = wh.con.execute(
-        "SELECT c.protocol_id FROM experiments e JOIN conditions c USING (condition_id)"
-        " JOIN protocols p ON p.protocol_id = c.protocol_id WHERE e.status = 'ok'"
-        " GROUP BY c.protocol_id, p.stored_at ORDER BY count(*) DESC, p.stored_at DESC"
-    ).fetchall()
-    return [r[0] for r in rows]
+    return [pid for pid, _, usable in experiments_per_version(wh) if usable]
 
 
 def experiments_per_version(wh: Warehouse) -> list[tuple[str, int, int]]:
@@ -82,6 +75,12 @@ def experiments_per_version(wh: Warehouse) -> list[tuple[str, int, int]]:
         " GROUP BY c.protocol_id, p.stored_at ORDER BY count(*) FILTER (e.status = 'ok') DESC, p.stored_at DESC"
     ).fetchall()
     return [(str(pid), int(n), int(ok)) for pid, n, ok in rows]
+
+
+def conditions_by_version(wh: Warehouse) -> dict[str, pd.DataFrame]:
+    """The stored conditions of every protocol version that has experiments, in the order of
+    `experiments_per_version`."""
+    return {pid: load_conditions(wh, pid) for pid, _, _ in experiments_per_version(wh)}
 
 
 def newest_protocol_id(wh: Warehouse) -> str | None:
