@@ -3,7 +3,7 @@ practised (and tested) through the real serial path.
 
 A pot log is played as the board sends it: its body lines only (the laptop writes the header), each at its
 `t_ms` (the reader's `t_s` timeline, so a reboot does not stall the replay). A charger log is played whole,
-each record at its `time_ms`. The replay waits until a reader opens the port, and after the last byte
+each record at its `time_ms`. The replay waits until a reader opens the port and has set it up, and after the last byte
 until the reader has taken everything in (nothing unread for 0.1 s); then it holds the port open until
 the reader closes it (or it is stopped), so the end of a replay is not a pulled cable.
 """
@@ -25,6 +25,10 @@ import numpy as np
 
 DRAIN_TIMEOUT_S = 30.0
 QUIET_S = 0.1
+# A reader sets the port up just after opening it and pyserial then discards what is waiting, so bytes sent
+# in that moment would be missing from the recording's start (as a board's are before the laptop connects).
+# A probe of its lock could collide with it taking the lock, so the replay waits this long instead.
+SETTLE_S = 0.25
 
 
 @dataclass(frozen=True)
@@ -129,6 +133,7 @@ def play(plan: ReplayPlan, master: int, name: str, speed: float, *, hold: bool =
         if quit_.asked:
             return 0
         time.sleep(0.02)
+    time.sleep(SETTLE_S)
     poller = select.poll()
     poller.register(master, select.POLLOUT)
     sent = line = 0
