@@ -31,7 +31,7 @@ from hopstudy.ingest import fields
 from hopstudy.ingest.ahead import ORDER, Raw, ReadAhead, parse_charger, read_raw, stamp
 from hopstudy.ingest.detect import check_kind, detect_kind
 from hopstudy.ingest.stringpot import REASONS, PotLog, parse_header, read_pot_log
-from hopstudy.store import ingest_sql
+from hopstudy.store import ingest_sql, plan_sql
 from hopstudy.store.db import DatabaseError, Warehouse
 from hopstudy.store.plan_sql import (
     PLAN_VS_ACTUAL_COLUMNS,
@@ -127,6 +127,7 @@ class _Context:
     warnings: list[str] = field(default_factory=list)
     slots: pd.DataFrame | None = None
     raw_root: Path | None = None
+    protocol_given: bool = False  # `protocol` was passed (not the newest plan's, loaded when first needed)
     charge_logs: dict[str, ChargeLog] = field(default_factory=dict)  # parsed in this ingest, by SHA-256
     read_shas: dict[str, tuple[tuple[int, int], str]] = field(default_factory=dict)  # path -> (size, mtime), sha
     known: ingest_sql.KnownFiles | None = None  # what the warehouse holds; None: load again before use
@@ -727,6 +728,56 @@ def _logs_held_elsewhere(ctx: _Context, raw: Raw) -> None:
                                       else _charger(ctx, log_raw))
 
 
+def _plan_takes(rows: pd.DataFrame, by_id: dict[str, pd.Series], conditions: dict[str, str]) -> bool:
+    """Whether a plan takes every row of a sheet as it stands (no row refused)."""
+    for _, row in rows.iterrows():
+        try:
+            _plan_fields(row, by_id, conditions, "")
+        except HopstudyError:
+            return False
+    return True
+
+
+def _sheet_plan(ctx: _Context, raw: Raw, rows: pd.DataFrame) -> tuple[Protocol, dict[str, pd.Series], dict[str, str]]:
+    """The protocol, slots by experiment id and condition ids by code of the plan a sheet is recorded
+    against. A warehouse can hold several studies' plans: a corrected or grown sheet stays with the plan
+    its rows were stored under while that plan takes every row, else it goes to the newest plan that takes
+    every row (a re-plan, a new sheet of an older study), else to the newest plan (whose refusals are
+    then the rows' errors). With a protocol given, only that protocol's plans are candidates."""
+    plans = plan_sql.plans_newest_first(ctx.wh)
+    if ctx.protocol_given:
+        plans = [p for p in plans if p[1] == ctx.protocol.protocol_id]
+    if not plans:
+        protocol = _protocol(ctx)
+        slots = _slots(ctx)
+        by_id = {r["experiment_id"]: r for _, r in slots.iterrows()} if not slots.empty else {}
+        return protocol, by_id, _condition_ids(ctx, protocol.protocol_id)
+    if len(plans) > 1:
+        stored = ingest_sql.sheet_plan_ids(ctx.wh, raw.path, raw.sha256)
+        for plan_id, protocol_id in [p for p in plans if p[0] in stored] + [p for p in plans if p[0] not in stored]:
+            terms = _plan_terms(ctx, plan_id, protocol_id)
+            if _plan_takes(rows, *terms[1:]):
+                return terms
+    return _plan_terms(ctx, *plans[0])
+
+
+def _condition_ids(ctx: _Context, protocol_id: str) -> dict[str, str]:
+    conditions = ingest_sql.conditions_frame(ctx.wh, protocol_id)
+    return dict(zip(conditions["code"], conditions["condition_id"]))
+
+
+def _plan_terms(ctx: _Context, plan_id: str, protocol_id: str) -> tuple[Protocol, dict[str, pd.Series], dict[str, str]]:
+    from hopstudy.protocol import stored_protocol
+
+    if ctx.protocol_given and ctx.protocol.protocol_id == protocol_id:
+        protocol = ctx.protocol
+    else:
+        protocol = stored_protocol(load_protocol_json(ctx.wh, protocol_id), f"{ctx.wh.path}: stored protocol")
+    slots = plan_slots(ctx.wh, plan_id)
+    by_id = {r["experiment_id"]: r for _, r in slots.iterrows()}
+    return protocol, by_id, _condition_ids(ctx, protocol_id)
+
+
 def _sheet(ctx: _Context, raw: Raw) -> FileResult:
     import pandas as pd
 
@@ -738,9 +789,7 @@ def _sheet(ctx: _Context, raw: Raw) -> FileResult:
         return done
     bad = RowErrors()
     rows, lines_total = read_sheet(raw.data, raw.path, bad)
-    protocol = _protocol(ctx)
-    slots = _slots(ctx)
-    by_id = {r["experiment_id"]: r for _, r in slots.iterrows()} if not slots.empty else {}
+    protocol, by_id, conditions = _sheet_plan(ctx, raw, rows)
     parsed: dict[str, tuple[Raw, ChargeLog]] = {}
     chargers: dict[str, tuple[Raw, ChargeLog]] = {}
     charger_lines: dict[str, int] = {}
@@ -748,8 +797,6 @@ def _sheet(ctx: _Context, raw: Raw) -> FileResult:
     pot_of: dict[str, tuple[str, int]] = {}
     seen = ingest_sql.runs_so_far(ctx.wh, raw.path)
     claims = _Claims(ingest_sql.other_sheet_runs(ctx.wh, raw.path))
-    conditions = ingest_sql.conditions_frame(ctx.wh, protocol.protocol_id)
-    conditions = dict(zip(conditions["code"], conditions["condition_id"]))
     out = []
     for _, row in rows.iterrows():
         with bad.row(int(row["line_no"])):
@@ -787,9 +834,13 @@ def _sheet(ctx: _Context, raw: Raw) -> FileResult:
             rec["run"] = seen[exp]
             out.append(rec)
     bad.check()
-    for log_raw, log in chargers.values():
-        if log_raw.path not in ctx.done:
-            ctx.done[log_raw.path] = _store_charger(ctx, log_raw, log)
+    held, ctx.protocol = ctx.protocol, protocol  # the sheet's charges are checked against its own protocol
+    try:
+        for log_raw, log in chargers.values():
+            if log_raw.path not in ctx.done:
+                ctx.done[log_raw.path] = _store_charger(ctx, log_raw, log)
+    finally:
+        ctx.protocol = held
     for pot_path, exp in pots:
         if pot_path not in ctx.done:
             ctx.done[pot_path] = _pot(ctx, read_raw(Path(pot_path), "pot"), exp)
@@ -877,7 +928,7 @@ def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: s
         check_kind(kind)
     if experiment_id is not None:
         fields.experiment_id(experiment_id, "--experiment", None)
-    ctx = _Context(wh, protocol, kind, experiment_id, raw_root=_raw_root(raw_root))
+    ctx = _Context(wh, protocol, kind, experiment_id, raw_root=_raw_root(raw_root), protocol_given=protocol is not None)
     if str(wh.path) != ":memory:":
         ingest_sql.set_memory_limit(wh)
     refused: dict[str, Refusal] = {}
@@ -923,7 +974,7 @@ def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: s
             if path not in ctx.done and Path(path).exists():
                 attempt(path, lambda path=path: _ingest_one(ctx, Path(path), "passive"))
     ctx.warnings.extend(_passive_not_in_force(ctx))
-    pva = [dict(zip(PLAN_VS_ACTUAL_COLUMNS, r)) for r in plan_vs_actual_rows(wh)]
+    pva = [dict(zip(PLAN_VS_ACTUAL_COLUMNS, r)) for r in plan_vs_actual_rows(wh, _plan_of_sheets(ctx))]
     missing = tuple(r["experiment_id"] for r in pva if r["status"] == "missing")
     unplanned = tuple(r["experiment_id"] for r in pva if r["status"] == "unplanned")
     repeated = [r for r in pva if r["status"] == "repeated"]
@@ -934,6 +985,16 @@ def ingest_paths(wh: Warehouse, paths, kind: str | None = None, experiment_id: s
     return IngestReport(tuple(ctx.done.values()), missing, unplanned, tuple(ctx.warnings),
                         tuple(r["experiment_id"] for r in repeated), changes, _flagged(ctx),
                         tuple(refused.values()))
+
+
+def _plan_of_sheets(ctx: _Context) -> str | None:
+    """The one plan the sheets of this ingest are recorded against (its deviations are the ingest's to
+    show), or None for the newest plan (no sheet, or sheets of several plans)."""
+    plans = set()
+    for f in ctx.done.values():
+        if f.kind == "sheet":
+            plans |= ingest_sql.sheet_plan_ids(ctx.wh, f.path, f.sha256)
+    return plans.pop() if len(plans) == 1 else None
 
 
 def _detect(p: Path, explicit: set[Path], warnings: list[str]) -> str | None:

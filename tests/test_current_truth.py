@@ -278,6 +278,7 @@ def test_incremental_equals_from_scratch(base_study, tmp_path_factory, ops):
     finally:
         wh.close()
         fresh.close()
+        shutil.rmtree(tmp, ignore_errors=True)  # one example's warehouses: the failing ops are in the report
 
 
 LONG = [("charge", 0, 2, False), ("pot", 1, 17, True), ("remove", 2), ("passive", 1, True), ("again",),

@@ -11,6 +11,7 @@ import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from test_review_page_support import (
@@ -217,10 +218,29 @@ def test_busy_warehouse_answers_503_json(server, review_wh):
     assert request(server, "GET", "/api/queue")[0] == 200
 
 
+# Python started as from a shell: Ctrl-C (SIGINT) neither ignored nor blocked, whatever signal state the
+# test process is in (the interpreter, then exec'd with the given arguments)
+_RESET_SIGINT = ("import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL);"
+                 " signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT});"
+                 " os.execv(sys.executable, [sys.executable, *sys.argv[1:]])")
+AS_FROM_A_TERMINAL = (sys.executable, "-c", _RESET_SIGINT)
+
+
+def _signal_state(pid: int) -> str:
+    """The process's pending, blocked, ignored and caught signal masks, for a failure message."""
+    try:
+        lines = Path(f"/proc/{pid}/status").read_text().splitlines()
+    except OSError as exc:
+        return f"no signal state for {pid}: {exc}"
+    return f"{pid}: " + " ".join(x.replace("\t", "") for x in lines if x.startswith(("SigPnd", "ShdPnd", "SigBlk",
+                                                                                       "SigIgn", "SigCgt")))
+
+
 def test_review_command_serves_the_page_on_loopback(review_wh):
-    env = {**os.environ, "USER": "lab-ana", "LOGNAME": "lab-ana", "PYTHONUNBUFFERED": "1"}
+    env = {**os.environ, "USER": "lab-ana", "LOGNAME": "lab-ana", "PYTHONUNBUFFERED": "1",
+           "PYTHONFAULTHANDLER": "1"}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "hopstudy", "review", "--no-browser", "--port", "0", "--by", "lab-bo",
+        [*AS_FROM_A_TERMINAL, "-m", "hopstudy", "review", "--no-browser", "--port", "0", "--by", "lab-bo",
          "--warehouse", str(review_wh.path)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
     )
@@ -236,11 +256,16 @@ def test_review_command_serves_the_page_on_loopback(review_wh):
         assert queue["reviewer"] == "lab-bo" and queue["progress"]["total"] == len(review_wh.jump_ids)
     finally:
         proc.send_signal(signal.SIGINT)
+        stopped_at, signals = time.monotonic(), "exited"
         try:
-            assert proc.wait(timeout=10) == 0
-        finally:
-            proc.kill()
+            rc = proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            signals = _signal_state(proc.pid)
+            proc.send_signal(signal.SIGABRT)  # the fault handler writes every thread's stack to stderr
             proc.wait()
+            rc = None
+        assert rc == 0, (f"exit status {rc} {time.monotonic() - stopped_at:.1f} s after Ctrl-C; {signals};"
+                         f" this process: {_signal_state(os.getpid())}; stderr: {proc.stderr.read()}")
 
 
 def test_whole_experiment_decision_needs_the_same_checks_and_writes_one_transaction(review_wh, tmp_path):

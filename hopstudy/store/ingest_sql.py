@@ -590,6 +590,18 @@ _OTHER_SHEETS = ("WITH sheets AS (SELECT sha256, min(path) AS path FROM raw_file
                  " WHERE kind = 'sheet' AND status = 'current' AND path <> ? GROUP BY sha256)")
 
 
+def sheet_plan_ids(wh: Warehouse, path: str, sha256: str) -> set[str]:
+    """The plans the current rows of this sheet path, or of these sheet bytes under any path, were
+    recorded against."""
+    rows = wh.con.execute(
+        "SELECT DISTINCT e.plan_id FROM experiments_raw e JOIN raw_files f ON f.sha256 = e.source_sha256"
+        " WHERE f.kind = 'sheet' AND f.status = 'current' AND (f.path = ? OR f.sha256 = ?)"
+        " AND e.status = 'current' AND e.plan_id IS NOT NULL",
+        [path, sha256],
+    ).fetchall()
+    return {r[0] for r in rows}
+
+
 def runs_so_far(wh: Warehouse, exclude_path: str) -> dict[str, int]:
     """Runs per experiment id in the current sheets other than this path (to number repeats)."""
     rows = wh.con.execute(

@@ -107,6 +107,12 @@ def ran_counts(wh: Warehouse, plan_id: str, before_day: int) -> dict[str, int]:
     return {cid: int(n) for cid, n in rows}
 
 
+def plans_newest_first(wh: Warehouse) -> list[tuple[str, str]]:
+    """(plan_id, protocol_id) of every stored plan, the newest first."""
+    return [(r[0], r[1]) for r in wh.con.execute(
+        "SELECT plan_id, protocol_id FROM plans ORDER BY created_at DESC, plan_id DESC").fetchall()]
+
+
 def plan_protocol_id(wh: Warehouse, plan_id: str) -> str | None:
     row = wh.con.execute("SELECT protocol_id FROM plans WHERE plan_id = ?", [plan_id]).fetchone()
     return row[0] if row else None
@@ -116,16 +122,21 @@ PLAN_VS_ACTUAL_COLUMNS = ("experiment_id", "plan_id", "day", "slot", "condition_
 
 # A planned slot is missing (no current run), repeated (several), reordered (its place among the day's
 # experiments that ran, in the order they first ran, is not its place in the plan) or ran; a current run
-# of no plan is unplanned (listed in the order the sheets first show it).
+# of no plan is unplanned (listed in the order the sheets first show it). Only runs under a protocol
+# version of the plan's design count ($versions): another study in the same warehouse reuses the
+# experiment ids.
 _PLAN_VS_ACTUAL = """
-WITH slots AS (
+WITH target AS (
+    SELECT plan_id, protocol_id FROM plans
+    WHERE plan_id = coalesce($plan_id, (SELECT plan_id FROM plans ORDER BY created_at DESC LIMIT 1))
+), slots AS (
     SELECT s.experiment_id, s.plan_id, s.day, s.slot, s.condition_id
-    FROM plan_slots s JOIN conditions c USING (condition_id)
-    WHERE s.plan_id = coalesce($plan_id, (SELECT plan_id FROM plans ORDER BY created_at DESC LIMIT 1))
+    FROM plan_slots s JOIN conditions c USING (condition_id) JOIN target t USING (plan_id)
 ), runs AS (
-    SELECT experiment_id, plan_id, condition_id, date,
-           row_number() OVER (ORDER BY date, source_sha256, line_no) AS pos
-    FROM experiments_raw WHERE status = 'current'
+    SELECT e.experiment_id, e.plan_id, e.condition_id, e.date,
+           row_number() OVER (ORDER BY e.date, e.source_sha256, e.line_no) AS pos
+    FROM experiments_raw e LEFT JOIN plans p ON p.plan_id = e.plan_id
+    WHERE e.status = 'current' AND list_contains($versions, coalesce(p.protocol_id, e.protocol_id))
 ), ran AS (
     SELECT experiment_id, count(*) AS n, min(date) AS first_date, min(pos) AS first_pos
     FROM runs WHERE plan_id IS NOT NULL GROUP BY 1
@@ -148,15 +159,37 @@ SELECT experiment_id, plan_id, day, slot, condition_id, runs, first_date, status
 ) ORDER BY part, o1, o2"""
 
 
+def _versions_of_design(wh: Warehouse, plan_id: str | None) -> list[str]:
+    """The stored protocol versions with the design of this plan's (or the newest plan's) protocol."""
+    from hopstudy.versions import same_design
+
+    row = wh.con.execute("SELECT protocol_id FROM plans WHERE plan_id = coalesce(?, (SELECT plan_id FROM plans"
+                         " ORDER BY created_at DESC LIMIT 1))", [plan_id]).fetchone()
+    if row is None:
+        return []
+    cur = wh.con.execute(
+        "SELECT protocol_id, condition_id, code, foot_radius_m, extension_gain, extension_stiffness_n_per_m,"
+        " controller, ad_gain, ad_coefficient_kg_per_s FROM conditions ORDER BY protocol_id, study_order")
+    names = [d[0] for d in cur.description]
+    by_version: dict[str, list[dict]] = {}
+    for values in cur.fetchall():
+        by_version.setdefault(values[0], []).append(dict(zip(names, values)))
+    return same_design(by_version.get(row[0], []), by_version)[0]
+
+
+def _plan_vs_actual(wh: Warehouse, plan_id: str | None):
+    return wh.con.execute(_PLAN_VS_ACTUAL, {"plan_id": plan_id, "versions": _versions_of_design(wh, plan_id)})
+
+
 def plan_vs_actual_rows(wh: Warehouse, plan_id: str | None = None) -> list[tuple]:
     """Planned slots against the current runs (PLAN_VS_ACTUAL_COLUMNS), one row each: missing, repeated,
     reordered, ran, or unplanned for a run of no plan."""
-    return wh.con.execute(_PLAN_VS_ACTUAL, {"plan_id": plan_id}).fetchall()
+    return _plan_vs_actual(wh, plan_id).fetchall()
 
 
 def plan_vs_actual(wh: Warehouse, plan_id: str | None = None) -> pd.DataFrame:
     """`plan_vs_actual_rows` as a DataFrame."""
-    return wh.con.execute(_PLAN_VS_ACTUAL, {"plan_id": plan_id}).df()
+    return _plan_vs_actual(wh, plan_id).df()
 
 
 def experiment_slot(wh: Warehouse, experiment_id: str) -> dict | None:
