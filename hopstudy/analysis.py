@@ -35,7 +35,7 @@ from hopstudy.stats import (
 )
 from hopstudy.store import stats_sql
 from hopstudy.store.db import Warehouse
-from hopstudy.store.plan_sql import load_protocol_json
+from hopstudy.store.plan_sql import load_protocol_json, save_protocol
 from hopstudy.versions import design_of, other_design, same_design
 
 NAN = float("nan")
@@ -130,14 +130,18 @@ _EMPTY: _Sample = (np.empty(0), [])
 # ---------------------------------------------------------------- public stage
 
 
-def analyze(wh: Warehouse, protocol: Protocol | None = None) -> AnalysisReport:
+def analyze(wh: Warehouse, protocol: Protocol | None = None, source_path: object = None) -> AnalysisReport:
     """Compute every result table from the warehouse's accepted data and store them as a new run
     (replacing the previous run's rows). Without a protocol, the stored protocol that most usable
-    experiments belong to is analysed."""
+    experiments belong to is analysed; a given one is stored (if it is not yet) so that the report
+    follows the same version."""
     if wh.read_only:
         raise HopstudyError(f"{wh.path}: analyze needs a writable warehouse")
     started = time.perf_counter()
-    protocol = protocol or _stored_protocol(wh)
+    if protocol is None:
+        protocol = _stored_protocol(wh)
+    else:
+        save_protocol(wh, protocol, None if source_path is None else str(source_path))
     a = protocol.analysis
     plan = _Plan(a.alpha, a.two_sample_procedure, a.pool_ad_coefficients, tuple(a.p_adjust), a.bootstrap_seed,
                  frozenset(a.planned), a.height_margin_mm)

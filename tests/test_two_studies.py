@@ -163,3 +163,58 @@ def test_an_early_sheet_corrected_after_a_new_version_keeps_its_version(tmp_path
     day1 = newest[newest["day"] == 1]
     assert set(day1["status"]) <= {"ran", "reordered"} and len(day1) == 6
     assert (newest.loc[newest["day"] > 1, "status"] == "missing").all()
+
+
+@pytest.fixture(scope="module")
+def both_run(two_studies, tmp_path_factory) -> dict:
+    """The same warehouse after the soft-springs study ran too: more of its experiments than the pilot's."""
+    s = two_studies
+    root = tmp_path_factory.mktemp("both_run")
+    db = root / "lab.duckdb"
+    db.write_bytes(s["db"].read_bytes())
+    write_study(root / "b", s["plan_b"], s["second"], seed=5, pot_duration_s=None, damage_every=0, charger_share=0.0,
+                workers=1)
+    wh = Warehouse.open(db)
+    try:
+        report = ingest_paths(wh, [root / "b" / "sheet.csv"])
+        assert not report.unplanned_runs and not report.missing_planned
+    finally:
+        wh.close()
+    (root / "pilot.toml").write_bytes((s["root"] / "pilot.toml").read_bytes())
+    return {**s, "db": db, "root": root}
+
+
+def test_analyze_follows_the_named_protocol_and_the_report_shows_only_its_design(both_run):
+    from test_protocol_versions import report_content_onto
+
+    from hopstudy.store import report_sql
+
+    s = both_run
+    pilot, second = s["pilot"], s["second"]
+    done = run_cli("analyze", "--warehouse", str(s["db"]), cwd=s["root"])
+    assert done.returncode == 0, done.stderr
+    assert f"(protocol {second.protocol_id}," in done.stdout  # the study most usable experiments belong to
+
+    done = run_cli("analyze", "--protocol", str(s["root"] / "pilot.toml"), "--warehouse", str(s["db"]), cwd=s["root"])
+    assert done.returncode == 0, done.stderr
+    assert f"(protocol {pilot.protocol_id}," in done.stdout
+    assert "inputs: 24 experiments used, 0 excluded" in done.stdout
+    assert f"not in this analysis: 64 experiments (64 usable) of protocol version {second.protocol_id}," in done.stdout
+
+    wh = Warehouse.open(s["db"], read_only=True)
+    try:
+        onto = report_content_onto(wh, pilot)
+        known = set(wh.relations())
+        energy = report_sql.energy_by_condition(wh, known, onto)
+    finally:
+        wh.close()
+    pilot_codes = {c.code for c in pilot.conditions()}
+    assert set(energy["code"]) == pilot_codes  # fig. 4 draws the pilot's conditions, not the next study's
+    assert energy["n"].sum() == 24
+
+    done = run_cli("report", "--format", "html", "--out", str(s["root"] / "report"), "--warehouse", str(s["db"]),
+                   cwd=s["root"])
+    assert done.returncode == 0, done.stderr
+    html = next((s["root"] / "report").glob("*.html")).read_text(encoding="utf-8")
+    assert pilot.protocol_id in html
+    assert "R38-G250-CE" not in html  # a condition of the soft-springs study only

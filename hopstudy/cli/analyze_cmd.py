@@ -2,19 +2,37 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
 from hopstudy.cli.common import WarehouseOpt, app, out, with_warehouse
 
 
 @app.command()
-def analyze(warehouse: WarehouseOpt = None) -> None:
+def analyze(
+    protocol: Annotated[
+        Path | None, typer.Option("--protocol", help="Protocol file whose design and analysis plan to follow"
+                                  " (default: the stored version most usable experiments belong to).")
+    ] = None,
+    warehouse: WarehouseOpt = None,
+) -> None:
     """Compute the paper's tables 1-5, the checks beside them and the whole-design models from the
-    accepted data, into the warehouse's result tables (query them with `hopstudy sql`).
+    accepted data, into the warehouse's result tables (query them with `hopstudy sql`). A warehouse
+    holding several studies analyses one design at a time: name its protocol with --protocol.
 
-    Example: hopstudy analyze --warehouse warehouse/hopstudy.duckdb
+    Examples: hopstudy analyze --warehouse warehouse/hopstudy.duckdb ·
+    hopstudy analyze --protocol protocols/pilot.toml
     """
     from hopstudy import analysis
 
-    report = with_warehouse(warehouse, analysis.analyze)
+    proto = None
+    if protocol is not None:
+        from hopstudy.protocol import load_protocol
+
+        proto = load_protocol(protocol)
+    report = with_warehouse(warehouse, lambda wh: analysis.analyze(wh, proto, source_path=protocol))
     out.print(f"analysis run {report.analysis_run_id} (protocol {report.protocol_id}, alpha {report.alpha:g},"
               f" {report.two_sample_procedure}) in {report.elapsed_s:.2f} s")
     out.print(f"inputs: {report.n_experiments_used} experiments used, {report.n_experiments_excluded} excluded,"

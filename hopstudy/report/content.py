@@ -521,9 +521,9 @@ def _p_column(df: pd.DataFrame | None) -> str:
 
 def _predictions_section(wh, known: set[str], energy: pd.DataFrame | None, apex: pd.DataFrame | None,
                          tables: dict[str, pd.DataFrame | None], alpha: float, onto: dict[str, str]) -> dict:
-    pred = report_sql.latest_predictions(wh, known, "protocol:")
-    if pred is not None and any(s != t for s, t in onto.items()):
-        pred = pred.assign(condition_id=pred["condition_id"].map(lambda c: onto.get(c, c)))
+    pred = report_sql.latest_predictions(wh, known, "protocol:", list(onto) or None)
+    if pred is not None and onto:  # another design's predictions are not this report's
+        pred = pred[pred["condition_id"].isin(onto)].assign(condition_id=lambda f: f["condition_id"].map(onto))
     sweep = report_sql.latest_predictions(wh, known, "figure2")
     if sweep is None:
         sweep = _any_sweep(wh, known)

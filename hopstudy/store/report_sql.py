@@ -64,15 +64,15 @@ def conditions(wh: Warehouse, protocol_id: str | None = None) -> pd.DataFrame:
 
 
 def _experiments(onto: dict[str, str] | None) -> tuple[str, list]:
-    """The experiments relation, with condition ids moved by `onto` (another version's condition ->
-    the analysed version's of the same code) when it moves any."""
-    moved = {s: t for s, t in (onto or {}).items() if s != t}
-    if not moved:
+    """The experiments relation: with `onto` (each condition of the analysed design's versions -> the
+    analysed version's of the same code), only the experiments of that design, under the analysed
+    version's condition ids (another study's conditions in the same warehouse are not this report's)."""
+    if not onto:
         return "experiments", []
-    relation = ("(SELECT * REPLACE (coalesce(m.target_id, x.condition_id) AS condition_id) FROM experiments x"
-                " LEFT JOIN (SELECT unnest(?::VARCHAR[]) AS source_id, unnest(?::VARCHAR[]) AS target_id) m"
+    relation = ("(SELECT * REPLACE (m.target_id AS condition_id) FROM experiments x"
+                " JOIN (SELECT unnest(?::VARCHAR[]) AS source_id, unnest(?::VARCHAR[]) AS target_id) m"
                 " ON m.source_id = x.condition_id)")
-    return relation, [list(moved), list(moved.values())]
+    return relation, [list(onto), list(onto.values())]
 
 
 def energy_by_condition(wh: Warehouse, known: set[str], onto: dict[str, str] | None = None) -> pd.DataFrame | None:
@@ -187,29 +187,20 @@ def example_jumps(wh: Warehouse, known: set[str], run_id: str | None) -> tuple[p
     return jumps, samples, grid
 
 
-def latest_predictions(wh: Warehouse, known: set[str], sweep_prefix: str) -> pd.DataFrame | None:
-    """Rows of the newest prediction run whose sweep name starts with `sweep_prefix`."""
+def latest_predictions(wh: Warehouse, known: set[str], sweep_prefix: str,
+                       condition_ids: list[str] | None = None) -> pd.DataFrame | None:
+    """Rows of the newest prediction run whose sweep name starts with `sweep_prefix` (and, with
+    `condition_ids`, that predicted one of these conditions: another study's run is not this one's)."""
     if "predictions" not in known:
         return None
     row = wh.con.execute(
-        "SELECT run_id FROM predictions WHERE starts_with(sweep_name, ?) GROUP BY run_id"
-        " ORDER BY max(created_at) DESC, run_id DESC LIMIT 1", [sweep_prefix]).fetchone()
+        "SELECT run_id FROM predictions WHERE starts_with(sweep_name, $prefix)"
+        " AND ($ids IS NULL OR list_contains($ids, condition_id)) GROUP BY run_id"
+        " ORDER BY max(created_at) DESC, run_id DESC LIMIT 1",
+        {"prefix": sweep_prefix, "ids": condition_ids}).fetchone()
     if row is None:
         return None
     return wh.con.execute("SELECT * FROM predictions WHERE run_id = ? ORDER BY point_index", [row[0]]).df()
-
-
-def plan_and_runs(wh: Warehouse, known: set[str], plan_id: str) -> pd.DataFrame | None:
-    """Planned slots of `plan_id` beside the experiments recorded against them (full outer join)."""
-    if "experiments" not in known:
-        return None
-    return wh.con.execute(
-        "SELECT s.experiment_id AS planned_id, s.day AS planned_day, s.slot AS planned_slot,"
-        " s.condition_id AS planned_condition, e.experiment_id, e.condition_id, e.date, e.day, e.slot,"
-        " e.unplanned, e.status, e.run"
-        " FROM (SELECT * FROM plan_slots WHERE plan_id = ?) s"
-        " FULL OUTER JOIN experiments e ON e.experiment_id = s.experiment_id"
-        " ORDER BY coalesce(s.day, e.day), coalesce(s.slot, e.slot)", [plan_id]).df()
 
 
 def pending_flagged_jumps(wh: Warehouse) -> list[tuple[str, object]]:
