@@ -383,7 +383,7 @@ def _pot_clash(ctx: _Context, exp: str, path: str, sha256: str, *, stored_only: 
     other = None if stored_only else ingest_sql.other_current_pot_log(ctx.wh, exp, path, sha256)
     if other:
         return (f"experiment {exp} already has pot log {other}; to replace it, put the new bytes at {other}"
-                " and ingest that (a new version)")
+                " and ingest that (a new version); another study's log belongs in that study's own warehouse")
     return None
 
 
@@ -797,6 +797,7 @@ def _sheet(ctx: _Context, raw: Raw) -> FileResult:
     pot_of: dict[str, tuple[str, int]] = {}
     seen = ingest_sql.runs_so_far(ctx.wh, raw.path)
     claims = _Claims(ingest_sql.other_sheet_runs(ctx.wh, raw.path))
+    elsewhere = ingest_sql.runs_of_other_designs(ctx.wh, raw.path, plan_sql.versions_of_design(ctx.wh, protocol.protocol_id))
     out = []
     for _, row in rows.iterrows():
         with bad.row(int(row["line_no"])):
@@ -805,6 +806,12 @@ def _sheet(ctx: _Context, raw: Raw) -> FileResult:
             rec = row.to_dict()
             rec.update(plan_id=None, day=None, slot=None, condition_id=None, charger_path=None,
                        charger_sha256=None, pot_path=None, pot_sha256=None)
+            if exp in elsewhere:
+                pid, path, line = elsewhere[exp]
+                raise HopstudyError(
+                    f"{where}: experiment {exp} is already a run of another study ({path} line {line}, protocol"
+                    f" version {pid}, another design): experiment and jump ids are the warehouse's, so another"
+                    " study needs its own warehouse (--warehouse FILE on plan, ingest and every later command)")
             rec.update(_plan_fields(row, by_id, conditions, where))
             if _given(row["charger_log"]):
                 log_raw = read_raw(_linked(ctx, raw, row, "charger_log"), "charger")

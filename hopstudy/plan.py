@@ -462,6 +462,7 @@ class PlanResult:
     csv_path: object
     warehouse_path: object
     passive_csv_path: object = None
+    warnings: tuple[str, ...] = ()
 
 
 def plan_study(
@@ -499,4 +500,22 @@ def plan_study(
                       plan_sql.plan_dates(wh, replan_from))
     stored = store_plan(wh, protocol, plan, source)
     html_path, csv_path, passive_path = write_run_sheet(plan, protocol, out_dir)
-    return PlanResult(plan, stored, html_path, csv_path, wh.path, passive_path)
+    return PlanResult(plan, stored, html_path, csv_path, wh.path, passive_path, _ids_taken(wh, protocol, plan))
+
+
+def _ids_taken(wh, protocol: Protocol, plan: Plan) -> tuple[str, ...]:
+    """A warning when some of the plan's experiment ids already ran under another design in this
+    warehouse: their sheet rows will be refused (experiment and jump ids are the warehouse's)."""
+    from hopstudy.store import ingest_sql, plan_sql
+
+    if not wh.has_relation("experiments_raw"):
+        return ()
+    other = ingest_sql.runs_of_other_designs(wh, "", plan_sql.versions_of_design(wh, protocol.protocol_id))
+    taken = [e for e in plan.slots["experiment_id"] if e in other]
+    if not taken:
+        return ()
+    versions = sorted({other[e][0] for e in taken})
+    return (f"{len(taken)} of this plan's experiment ids already ran under another design ({', '.join(taken[:3])}"
+            f"{', ...' if len(taken) > 3 else ''}: protocol version {', '.join(versions)}); sheet rows naming them"
+            " will be refused in this warehouse: plan another study into its own (--warehouse FILE), or run"
+            " only the days whose ids are free",)

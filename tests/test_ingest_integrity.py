@@ -254,7 +254,8 @@ def test_second_pot_log_for_an_experiment_is_refused_until_it_replaces_the_first
     assert run_cli("ingest", str(first), "--warehouse", str(db)).returncode == 0
     res = run_cli("ingest", str(second), "--warehouse", str(db))
     reason = (f"experiment D01-E01 already has pot log {first.resolve()}; to replace it, put the new bytes at"
-              f" {first.resolve()} and ingest that (a new version)")
+              f" {first.resolve()} and ingest that (a new version); another study's log belongs in that study's own"
+              " warehouse")
     assert res.returncode == 1 and res.stderr.strip() == f"error: {second.resolve()}: {reason}"
     with Warehouse.open(db) as wh:
         small_plan(wh, protocol)

@@ -386,5 +386,6 @@ def test_a_group_looks_up_the_logs_stored_before_it_in_the_same_group(tmp_path):
         assert [r.path for r in rep.refused] == [str(other.resolve())]
         assert rep.refused[0].reasons[0] == (
             f"{other.resolve()}: experiment D01-E02 already has pot log {logs[1].resolve()}; to replace it, put the"
-            f" new bytes at {logs[1].resolve()} and ingest that (a new version)")
+            f" new bytes at {logs[1].resolve()} and ingest that (a new version); another study's log belongs in"
+            " that study's own warehouse")
         assert set(rep.ingested) == {str(p.resolve()) for p in logs + [copy]}

@@ -1,7 +1,9 @@
-"""Two studies in one warehouse: a lab plans its next study (another design, the same experiment ids
+"""Two designs in one warehouse: a lab plans its next study (another design, the same experiment ids
 D01-E01, ...) and then corrects a sheet of the first. The corrected sheet stays with the plan its rows
-were recorded against, its runs do not count as runs of the other study's plan, and a sheet of a newer
-version of the same design keeps its own version.
+were recorded against, its runs do not count as runs of the other study's plan, the next study's sheet
+reusing the ids is refused (experiment and jump ids are the warehouse's; `plan` warns of it), and a
+sheet of a newer version of the same design keeps its own version. A design changed mid-study is
+analysed one design at a time (`analyze --protocol`), the report showing that design only.
 
 Built from generated studies in the real raw formats, ingested through the real `hopstudy ingest` into
 real DuckDB files."""
@@ -165,56 +167,91 @@ def test_an_early_sheet_corrected_after_a_new_version_keeps_its_version(tmp_path
     assert (newest.loc[newest["day"] > 1, "status"] == "missing").all()
 
 
-@pytest.fixture(scope="module")
-def both_run(two_studies, tmp_path_factory) -> dict:
-    """The same warehouse after the soft-springs study ran too: more of its experiments than the pilot's."""
+def test_another_studys_sheet_reusing_the_ids_is_refused_and_writes_nothing(two_studies, tmp_path):
+    """The next study's sheet names D01-E01, ... again: its rows are refused, each naming the pilot's run,
+    and the warehouse is as it was (its pot logs and jumps would otherwise be taken for the pilot's)."""
     s = two_studies
-    root = tmp_path_factory.mktemp("both_run")
-    db = root / "lab.duckdb"
+    db = tmp_path / "lab.duckdb"
     db.write_bytes(s["db"].read_bytes())
-    write_study(root / "b", s["plan_b"], s["second"], seed=5, pot_duration_s=None, damage_every=0, charger_share=0.0,
-                workers=1)
-    wh = Warehouse.open(db)
-    try:
-        report = ingest_paths(wh, [root / "b" / "sheet.csv"])
-        assert not report.unplanned_runs and not report.missing_planned
-    finally:
-        wh.close()
-    (root / "pilot.toml").write_bytes((s["root"] / "pilot.toml").read_bytes())
-    return {**s, "db": db, "root": root}
+    write_study(tmp_path / "b", s["plan_b"], s["second"], seed=5, pot_duration_s=None, damage_every=0,
+                charger_share=0.0, workers=1)
+    before = _rows(db)
+    done = run_cli("ingest", str(tmp_path / "b" / "sheet.csv"), "--warehouse", str(db), cwd=tmp_path)
+    assert done.returncode == 1
+    first = next(line for line in done.stderr.splitlines() if line.startswith("error:"))
+    assert first == (f"error: {tmp_path / 'b' / 'sheet.csv'}:2: experiment D01-E01 is already a run of another study"
+                     f" ({s['root'] / 'a' / 'sheet.csv'} line 2, protocol version {s['pilot'].protocol_id}, another"
+                     " design): experiment and jump ids are the warehouse's, so another study needs its own warehouse"
+                     " (--warehouse FILE on plan, ingest and every later command)")
+    assert _rows(db) == before
 
 
-def test_analyze_follows_the_named_protocol_and_the_report_shows_only_its_design(both_run):
-    from test_protocol_versions import report_content_onto
+def test_analyze_follows_the_named_protocol_and_the_report_shows_only_its_design(tmp_path):
+    """A pilot whose design changed mid-study (an AD gain dropped: another design, planned anew): days 1-2
+    ran under the first design, day 4 under the second (day 3 not run). `analyze` follows the version most usable
+    experiments belong to unless --protocol names one; the report then shows that design only."""
+    from test_protocol_versions import _write_sheets, report_content_onto
 
     from hopstudy.store import report_sql
 
-    s = both_run
-    pilot, second = s["pilot"], s["second"]
-    done = run_cli("analyze", "--warehouse", str(s["db"]), cwd=s["root"])
-    assert done.returncode == 0, done.stderr
-    assert f"(protocol {second.protocol_id}," in done.stdout  # the study most usable experiments belong to
-
-    done = run_cli("analyze", "--protocol", str(s["root"] / "pilot.toml"), "--warehouse", str(s["db"]), cwd=s["root"])
-    assert done.returncode == 0, done.stderr
-    assert f"(protocol {pilot.protocol_id}," in done.stdout
-    assert "inputs: 24 experiments used, 0 excluded" in done.stdout
-    assert f"not in this analysis: 64 experiments (64 usable) of protocol version {second.protocol_id}," in done.stdout
-
-    wh = Warehouse.open(s["db"], read_only=True)
+    first = _protocol_file(tmp_path / "pilot.toml")
+    fewer = _protocol_file(tmp_path / "pilot-one-ad.toml", ad_gains="[150]")
+    plan = make_plan(first, 4, 6, "auto", 4)
+    early, _ = _write_sheets(tmp_path / "raw", plan, first, seed=9, split_day=3)
+    other = make_plan(fewer, 4, 6, "auto", 4)
+    _, late = _write_sheets(tmp_path / "raw-one-ad", other, fewer, seed=10, split_day=4)
+    db = tmp_path / "lab.duckdb"
+    wh = Warehouse.open(db)
     try:
-        onto = report_content_onto(wh, pilot)
-        known = set(wh.relations())
-        energy = report_sql.energy_by_condition(wh, known, onto)
+        store_plan(wh, first, plan)
+        ingest_paths(wh, [early, tmp_path / "raw" / "passive.csv"])
+        store_plan(wh, fewer, other)
+        ingest_paths(wh, [late])
+        n_first, n_fewer = (wh.con.execute("SELECT count(*) FROM experiments WHERE protocol_id = ?", [p.protocol_id])
+                            .fetchone()[0] for p in (first, fewer))
     finally:
         wh.close()
-    pilot_codes = {c.code for c in pilot.conditions()}
-    assert set(energy["code"]) == pilot_codes  # fig. 4 draws the pilot's conditions, not the next study's
-    assert energy["n"].sum() == 24
+    assert n_first > n_fewer > 0
 
-    done = run_cli("report", "--format", "html", "--out", str(s["root"] / "report"), "--warehouse", str(s["db"]),
-                   cwd=s["root"])
+    done = run_cli("analyze", "--protocol", str(tmp_path / "pilot-one-ad.toml"), "--warehouse", str(db), cwd=tmp_path)
     assert done.returncode == 0, done.stderr
-    html = next((s["root"] / "report").glob("*.html")).read_text(encoding="utf-8")
-    assert pilot.protocol_id in html
-    assert "R38-G250-CE" not in html  # a condition of the soft-springs study only
+    assert f"(protocol {fewer.protocol_id}," in done.stdout
+    assert f"inputs: {n_fewer} experiments used, 0 excluded" in done.stdout
+    assert f"not in this analysis: {n_first} experiments ({n_first} usable) of protocol version {first.protocol_id},"\
+        in done.stdout
+
+    wh = Warehouse.open(db, read_only=True)
+    try:
+        energy = report_sql.energy_by_condition(wh, wh.relations(), report_content_onto(wh, fewer))
+    finally:
+        wh.close()
+    assert set(energy["code"]) <= {c.code for c in fewer.conditions()}  # fig. 4: not the first design's AD100
+    assert energy["n"].sum() == n_fewer
+
+    done = run_cli("report", "--format", "html", "--out", str(tmp_path / "report"), "--warehouse", str(db),
+                   cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    html = next((tmp_path / "report").glob("*.html")).read_text(encoding="utf-8")
+    assert f"Not in this analysis: {n_first} experiments of protocol version {first.protocol_id}" in html
+
+    done = run_cli("analyze", "--warehouse", str(db), cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert f"(protocol {first.protocol_id}," in done.stdout  # without --protocol: most usable experiments
+
+
+def test_planning_another_design_over_ids_that_ran_warns(two_studies, tmp_path):
+    s = two_studies
+    db = tmp_path / "lab.duckdb"
+    db.write_bytes(s["db"].read_bytes())
+    done = run_cli("plan", str(SECOND), "--days", "8", "--per-day", "8", "--seed", "3", "--warehouse", str(db),
+                   cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    warnings = [line for line in done.stderr.splitlines() if line.startswith("warning:")]
+    assert warnings == [
+        "warning: 24 of this plan's experiment ids already ran under another design (D01-E01, D01-E02, D01-E03, ...:"
+        f" protocol version {s['pilot'].protocol_id}); sheet rows naming them will be refused in this warehouse:"
+        " plan another study into its own (--warehouse FILE), or run only the days whose ids are free"]
+    done = run_cli("plan", str(SECOND), "--days", "8", "--per-day", "8", "--seed", "3",
+                   "--warehouse", str(tmp_path / "soft-springs.duckdb"), cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "warning:" not in done.stderr

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from hopstudy.cli.common import WarehouseOpt, app, out, with_warehouse
+from hopstudy.cli.common import WarehouseOpt, app, err, out, with_warehouse
 
 
 @app.command()
@@ -62,3 +62,5 @@ def plan(
     out.print(f"passive-draw calibration sheet (CSV): {result.passive_csv_path}")
     dates = sorted(result.plan.dates.values())
     out.print(f"dates: {dates[0]} to {dates[-1]}" if dates else "dates: none (give --start YYYY-MM-DD to date the days)")
+    for line in result.warnings:
+        err.print(f"warning: {line}", markup=False)

@@ -602,6 +602,22 @@ def sheet_plan_ids(wh: Warehouse, path: str, sha256: str) -> set[str]:
     return {r[0] for r in rows}
 
 
+def runs_of_other_designs(wh: Warehouse, exclude_path: str, versions: list[str]) -> dict[str, tuple[str, str, int]]:
+    """Experiment id -> (protocol version, sheet path, line) of the current runs of the current sheets other
+    than this path recorded under a protocol version not in `versions` (another design's study)."""
+    rows = wh.con.execute(
+        f"{_OTHER_SHEETS} SELECT e.experiment_id, coalesce(p.protocol_id, e.protocol_id), s.path, e.line_no"
+        " FROM experiments_raw e JOIN sheets s ON s.sha256 = e.source_sha256 LEFT JOIN plans p USING (plan_id)"
+        " WHERE e.status = 'current' AND NOT list_contains(?, coalesce(p.protocol_id, e.protocol_id))"
+        " ORDER BY s.path, e.line_no",
+        [exclude_path, versions],
+    ).fetchall()
+    found: dict[str, tuple[str, str, int]] = {}
+    for exp, pid, path, line in rows:
+        found.setdefault(exp, (pid, path, int(line)))
+    return found
+
+
 def runs_so_far(wh: Warehouse, exclude_path: str) -> dict[str, int]:
     """Runs per experiment id in the current sheets other than this path (to number repeats)."""
     rows = wh.con.execute(

@@ -159,14 +159,10 @@ SELECT experiment_id, plan_id, day, slot, condition_id, runs, first_date, status
 ) ORDER BY part, o1, o2"""
 
 
-def _versions_of_design(wh: Warehouse, plan_id: str | None) -> list[str]:
-    """The stored protocol versions with the design of this plan's (or the newest plan's) protocol."""
+def versions_of_design(wh: Warehouse, protocol_id: str) -> list[str]:
+    """The stored protocol versions with the design of this version (itself always among them)."""
     from hopstudy.versions import same_design
 
-    row = wh.con.execute("SELECT protocol_id FROM plans WHERE plan_id = coalesce(?, (SELECT plan_id FROM plans"
-                         " ORDER BY created_at DESC LIMIT 1))", [plan_id]).fetchone()
-    if row is None:
-        return []
     cur = wh.con.execute(
         "SELECT protocol_id, condition_id, code, foot_radius_m, extension_gain, extension_stiffness_n_per_m,"
         " controller, ad_gain, ad_coefficient_kg_per_s FROM conditions ORDER BY protocol_id, study_order")
@@ -174,11 +170,15 @@ def _versions_of_design(wh: Warehouse, plan_id: str | None) -> list[str]:
     by_version: dict[str, list[dict]] = {}
     for values in cur.fetchall():
         by_version.setdefault(values[0], []).append(dict(zip(names, values)))
-    return same_design(by_version.get(row[0], []), by_version)[0]
+    same = same_design(by_version[protocol_id], by_version)[0] if protocol_id in by_version else []
+    return same if protocol_id in same else [protocol_id, *same]
 
 
 def _plan_vs_actual(wh: Warehouse, plan_id: str | None):
-    return wh.con.execute(_PLAN_VS_ACTUAL, {"plan_id": plan_id, "versions": _versions_of_design(wh, plan_id)})
+    row = wh.con.execute("SELECT protocol_id FROM plans WHERE plan_id = coalesce(?, (SELECT plan_id FROM plans"
+                         " ORDER BY created_at DESC LIMIT 1))", [plan_id]).fetchone()
+    versions = versions_of_design(wh, row[0]) if row else []
+    return wh.con.execute(_PLAN_VS_ACTUAL, {"plan_id": plan_id, "versions": versions})
 
 
 def plan_vs_actual_rows(wh: Warehouse, plan_id: str | None = None) -> list[tuple]:
