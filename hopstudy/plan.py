@@ -515,7 +515,8 @@ def _ids_taken(wh, protocol: Protocol, plan: Plan) -> tuple[str, ...]:
     if not taken:
         return ()
     versions = sorted({other[e][0] for e in taken})
-    return (f"{len(taken)} of this plan's experiment ids already ran under another design ({', '.join(taken[:3])}"
-            f"{', ...' if len(taken) > 3 else ''}: protocol version {', '.join(versions)}); sheet rows naming them"
-            " will be refused in this warehouse: plan another study into its own (--warehouse FILE), or run"
-            " only the days whose ids are free",)
+    warning = (f"{len(taken)} of this plan's experiment ids already ran under another design ({', '.join(taken[:3])}"
+               f"{', ...' if len(taken) > 3 else ''}: protocol version {', '.join(versions)}); sheet rows naming"
+               " them will be refused in this warehouse: plan another study into its own (--warehouse FILE), or"
+               " run only the days whose ids are free")
+    return (warning,)
