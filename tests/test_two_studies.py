@@ -247,10 +247,11 @@ def test_planning_another_design_over_ids_that_ran_warns(two_studies, tmp_path):
                    cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     warnings = [line for line in done.stderr.splitlines() if line.startswith("warning:")]
-    assert warnings == [
-        "warning: 24 of this plan's experiment ids already ran under another design (D01-E01, D01-E02, D01-E03, ...:"
-        f" protocol version {s['pilot'].protocol_id}); sheet rows naming them will be refused in this warehouse:"
-        " plan another study into its own (--warehouse FILE), or run only the days whose ids are free"]
+    expected = ("warning: 24 of this plan's experiment ids already ran under another design (D01-E01, D01-E02,"
+                f" D01-E03, ...: protocol version {s['pilot'].protocol_id}); sheet rows naming them will be refused in"
+                " this warehouse: plan another study into its own (--warehouse FILE), or run only the days whose ids"
+                " are free")
+    assert warnings == [expected]
     done = run_cli("plan", str(SECOND), "--days", "8", "--per-day", "8", "--seed", "3",
                    "--warehouse", str(tmp_path / "soft-springs.duckdb"), cwd=tmp_path)
     assert done.returncode == 0, done.stderr
