@@ -823,6 +823,17 @@ def _mixed_model(data: _Data) -> pd.DataFrame:
     return _frame([{**rec, **model} for rec in res.fixed_effects.to_dict("records")])
 
 
+def _zero_sd_note(sd_ce: float, n_ce: int, sd_ad: float, n_ad: int) -> str:
+    """A caveat for a group whose experiments all gave the same joules per jump: its SD of 0 is an estimate
+    (a few experiments with the same whole-mAh charge), so the power computed as if it did not vary is
+    overstated, and the experiments needed understated. Both SDs zero: power is undefined already."""
+    zero = [f"{n} {name}" for name, sd, n in (("CE", sd_ce, n_ce), ("AD", sd_ad, n_ad)) if sd == 0]
+    if len(zero) != 1:
+        return ""
+    return (f"the {zero[0]} experiments all gave the same joules per jump (SD 0): the power is computed as if"
+            " that group did not vary, so it is overstated and the experiments needed understated")
+
+
 def _power(data: _Data, plan: _Plan, table1: pd.DataFrame) -> pd.DataFrame:
     """Experiments per condition to detect 5/10/15 % savings at 80 % power (Welch t, measured SDs), and the
     power the study had with its actual numbers."""
@@ -860,7 +871,8 @@ def _power(data: _Data, plan: _Plan, table1: pd.DataFrame) -> pd.DataFrame:
                         "note": _join_notes(
                             rec["note"], got.note,
                             _NAN_POWER if math.isnan(got.power) and not got.note else "",
-                            _NAN_POWER if pd.isna(rec["achieved_power"]) and not rec["note"] else ""),
+                            _NAN_POWER if pd.isna(rec["achieved_power"]) and not rec["note"] else "",
+                            _zero_sd_note(sd_ce, n_ce, sd_ad, n_ad)),
                         "input_ids": [*ad[1], *ce[1]],
                     })
     frame = _frame(rows)

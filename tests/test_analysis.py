@@ -450,3 +450,22 @@ def test_a_sweep_of_grid_points_leaves_the_analysis_fresh(tmp_path, protocol):
             " extension_stiffness_n_per_m, kg_scale, bg_scale, v0_m_per_s, dt_s, joules, status, simulator_version)"
             " VALUES ('run1', 0, 'paper', ?, 'paper', 'CE', 0.051, 1091.36, 1, 1, -1, 1e-6, 30.0, 'ok', 'test')", [cid])
         assert analysis_is_stale(wh)
+
+
+def test_a_group_without_spread_gets_a_power_caveat(tmp_path, protocol):
+    """CE experiments of one cell all at the same joules per jump (the same whole-mAh charge): its SD of 0
+    makes the achieved power look certain; the row says why it is overstated."""
+    wh, _, _ = build_study(tmp_path / "z.duckdb", protocol)
+    ce = next(c for c in protocol.conditions() if c.controller == "CE")
+    wh.con.execute("UPDATE experiments SET joules_per_jump = 22.0 WHERE condition_id = ? AND status = 'ok'",
+                   [ce.condition_id])
+    analyze(wh, protocol)
+    power = read_result(wh, "power_analysis")
+    wh.close()
+    cell = (power["foot_radius_m"] == ce.foot_radius_m) & (power["extension_gain"] == ce.extension_gain)
+    assert (power.loc[cell, "sd_ce"] == 0).all()
+    n_ce = int(power.loc[cell, "n_ce"].iloc[0])
+    caveat = (f"the {n_ce} CE experiments all gave the same joules per jump (SD 0): the power is computed as if"
+              " that group did not vary, so it is overstated and the experiments needed understated")
+    assert power.loc[cell, "note"].fillna("").str.contains(caveat, regex=False).all()
+    assert not power.loc[~cell, "note"].fillna("").str.contains("SD 0", regex=False).any()

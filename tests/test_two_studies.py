@@ -233,6 +233,7 @@ def test_analyze_follows_the_named_protocol_and_the_report_shows_only_its_design
     assert done.returncode == 0, done.stderr
     html = next((tmp_path / "report").glob("*.html")).read_text(encoding="utf-8")
     assert f"Not in this analysis: {n_first} experiments of protocol version {first.protocol_id}" in html
+    assert "Table 1. Does the AD coefficient matter? Not testable: the design has 1 AD coefficient" in html
 
     done = run_cli("analyze", "--warehouse", str(db), cwd=tmp_path)
     assert done.returncode == 0, done.stderr

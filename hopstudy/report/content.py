@@ -303,10 +303,12 @@ def _quality_section(wh, known: set[str], raw: pd.DataFrame | None, tables: dict
 
 def _energy_tables(tables: dict[str, pd.DataFrame | None], alpha: float, design: Design | None,
                    verdicts: dict[str, Verdict], procedure: str) -> dict[str, Any]:
-    across = "the AD coefficients" if design is None else \
-        f"the {plural(len(design.ad_coefficients_kg_per_s), 'AD coefficient')}"
+    n_ad = None if design is None else len(design.ad_coefficients_kg_per_s)
+    across = ("One-way ANOVA across the AD coefficients" if n_ad is None else
+              f"One-way ANOVA across the {n_ad} AD coefficients" if n_ad > 1 else
+              f"Not testable: the design has {plural(n_ad, 'AD coefficient')}")
     t1 = build_table(
-        "table1", f"Table 1. Does the AD coefficient matter? One-way ANOVA across {across}",
+        "table1", f"Table 1. Does the AD coefficient matter? {across}",
         sort_design(tables.get("table1_anova")),
         [("foot_radius_m", "foot radius", FOOT), ("extension_stiffness_n_per_m", "extension stiffness", K),
          ("k_groups", "groups", I), ("n_total", "n", I), ("f_statistic", "F", F3), ("df_between", "df1", I),
