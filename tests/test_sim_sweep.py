@@ -151,7 +151,7 @@ def test_predict_protocol_stores_conditions(tmp_path):
     assert stored["ad_coefficient_kg_per_s"].isna().tolist() == [True, False, True]
     assert stored["joules"].tolist() == pred["joules"].tolist()
     assert (stored["mode"] == "paper").all() and (stored["dt_s"] == 1e-6).all()
-    assert stored["simulator_version"].str.contains("sim").all()
+    assert stored["simulator_version"].str.contains("sim", regex=False, na=False).all()
 
 
 def test_predict_protocol_runs_the_papers_24_conditions(protocol, tmp_path):

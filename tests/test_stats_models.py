@@ -120,13 +120,13 @@ def test_whole_design_anova_notes_empty_cells_and_single_levels():
     holed = df[~((df.foot_radius_m == 0.05) & (df.extension_stiffness_n_per_m == 1100.0)
                  & (df.controller == "AD"))]
     table = whole_design_anova(holed)
-    assert table["note"].str.contains("1 of 8 design cells are empty").all()
+    assert table["note"].str.contains("1 of 8 design cells are empty", regex=False, na=False).all()
     one_foot = df[df.foot_radius_m == 0.04].copy()
     one_foot.loc[one_foot.index[0], "joules_per_jump"] = np.nan
     table = whole_design_anova(one_foot)
     assert not table["term"].str.contains("foot_radius_m").any()
-    assert table["note"].str.contains("single level").all()
-    assert table["note"].str.contains("1 row").all()
+    assert table["note"].str.contains("single level", regex=False, na=False).all()
+    assert table["note"].str.contains("1 row", regex=False, na=False).all()
 
 
 def _moments(df: pd.DataFrame) -> tuple[float, float, int]:
@@ -176,7 +176,7 @@ def test_mixed_model_zero_day_variance_is_flagged_as_boundary():
     assert res.max_abs_diff_vs_ols < 1e-6
     assert res.lrt_statistic == pytest.approx(0.0, abs=1e-6) and res.lrt_pvalue > 0.4
     rows = res.to_frame()
-    assert len(rows) == 8 and rows["boundary"].all() and rows["warnings"].str.contains("boundary").all()
+    assert len(rows) == 8 and rows["boundary"].all() and rows["warnings"].str.contains("boundary", regex=False, na=False).all()
 
 
 def test_a_boundary_warning_with_a_positive_day_variance_is_not_called_zero():
