@@ -19,8 +19,8 @@ def analyze(
     warehouse: WarehouseOpt = None,
 ) -> None:
     """Compute the paper's tables 1-5, the checks beside them and the whole-design models from the
-    accepted data, into the warehouse's result tables (query them with `hopstudy sql`). A warehouse
-    holding several studies analyses one design at a time: name its protocol with --protocol.
+    accepted data, into the warehouse's result tables (query them with `hopstudy sql`). Experiments of
+    several designs (a design changed mid-study) are analysed one design at a time: name it with --protocol.
 
     Examples: hopstudy analyze --warehouse warehouse/hopstudy.duckdb ·
     hopstudy analyze --protocol protocols/pilot.toml
