@@ -58,8 +58,9 @@ class FileResult:
 
 @dataclass(frozen=True)
 class FlaggedCharge:
-    """A charger log whose charge failed the physical cross-check, with both numbers and the decision in
-    force ('pending' until a person accepts or rejects it)."""
+    """A charger log whose charge failed the physical cross-check, with both numbers, the decision in
+    force ('pending' until a person accepts or rejects it) and whether a current sheet row or calibration
+    point names it (a log ingested before its sheet is not pending review until one does)."""
 
     path: str
     sha256: str
@@ -67,12 +68,19 @@ class FlaggedCharge:
     counter_mah: float | None
     integrated_mah: float | None
     decision: str
+    in_use: bool = True
+
+    @property
+    def pending(self) -> bool:
+        return self.in_use and self.decision == "pending"
 
     def line(self) -> str:
         counter = "-" if self.counter_mah is None else f"{self.counter_mah:g}"
         integral = "-" if self.integrated_mah is None else f"{self.integrated_mah:.1f}"
-        return (f"{self.path}: charge flagged ({self.reason}); counter {counter} mAh, integrated {integral} mAh;"
-                f" {self.decision}")
+        state = self.decision if self.in_use else (
+            ("no decision yet" if self.decision == "pending" else self.decision)
+            + "; not used by any sheet or calibration yet")
+        return f"{self.path}: charge flagged ({self.reason}); counter {counter} mAh, integrated {integral} mAh; {state}"
 
 
 @dataclass(frozen=True)
@@ -364,7 +372,7 @@ def _flagged(ctx: _Context) -> tuple[FlaggedCharge, ...]:
     rows = ingest_sql.current_charge_flags(ctx.wh, shas)
     rows = rows[rows["flag_reason"].notna()]
     return tuple(FlaggedCharge(r.path, r.charger_sha256, r.flag_reason, _num(r.counter_mah), _num(r.integrated_mah),
-                               r.decision) for r in rows.itertuples(index=False))
+                               r.decision, bool(r.in_use)) for r in rows.itertuples(index=False))
 
 
 def _num(value) -> float | None:

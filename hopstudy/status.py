@@ -53,7 +53,10 @@ class StudyStatus:
                        f" {e.get('corrected_experiments', 0)} corrected experiment(s)")
         if "raw_files" in s:
             r = s["raw_files"]
-            out.append(f"raw files: {r['current_files']} current ({r['sheets']} sheets, {r['charger_logs']} charger,"
+            unused = s.get("charges", {}).get("not_used", 0)
+            charger = f"{r['charger_logs']} charger" + (f" ({unused} not named by any sheet or calibration)"
+                                                         if unused else "")
+            out.append(f"raw files: {r['current_files']} current ({r['sheets']} sheets, {charger},"
                        f" {r['passive_calibrations']} passive, {r['pot_logs']} pot; {r.get('charger_records', 0)} charger records),"
                        f" {r['superseded_versions']} superseded;"
                        f" {r['lines_damaged']} of {r['lines_total']} lines damaged in {r['files_with_damage']} files")
@@ -67,6 +70,7 @@ class StudyStatus:
                 counter = "-" if f["counter_mah"] is None else f"{f['counter_mah']:g}"
                 out.append(f"  {f['decision']}: {f['path']}: {f['flag_reason']} (counter {counter} mAh,"
                            f" integrated {integral} mAh)")
+            out.extend(_not_used_lines(c.get("not_used_charges", [])))
         if "jumps" in s:
             j = s["jumps"]
             out.append(f"jumps: {j['detected']} detected, {j['flagged']} flagged; {j['pending_review']} pending review,"
@@ -84,6 +88,23 @@ class StudyStatus:
         for i, step in enumerate(self.next_steps):
             out.append(f"{'next' if i == 0 else 'then'}: {step.command}  ({step.reason})")
         return out
+
+
+def _not_used_lines(logs: list[dict]) -> list[str]:
+    """The charger logs no current sheet row or calibration point names (ingested before their sheet, or
+    no longer named after a correction): apart from the study's charges and never pending review."""
+    if not logs:
+        return []
+    head = (f"{len(logs)} charger log{'' if len(logs) == 1 else 's'} not named by any sheet or calibration"
+            " (not counted above, not pending review):")
+    out = [head]
+    for f in logs:
+        flag = ""
+        if f["flag_reason"] is not None:
+            decided = "no decision yet" if f["decision"] == "pending" else f"{f['decision']}, the decision is kept"
+            flag = f": flagged: {f['flag_reason']} ({decided})"
+        out.append(f"  not used: {f['path']}{flag}")
+    return out
 
 
 def _day_table(days: list[dict]) -> list[str]:

@@ -22,17 +22,24 @@ ABORTED = "dataexplorer__LiFe_2S_3A[Charge_0_CH1].txt"
 FAR = "charge ended at 16.763 V, far from the 15.4 V storage voltage"
 
 
+def charger_lab(root, protocol):
+    """A warehouse in `root` with a small stored plan, and beside it the 406DUO and aborted 4010DUO logs
+    and a synthetic log that ends at the storage voltage (`good.txt`); returns the warehouse's path."""
+    db = root / "w.duckdb"
+    with Warehouse.open(db) as wh:
+        small_plan(wh, protocol)
+    for name in (DUO406, ABORTED):
+        shutil.copy(REAL / name, root / name)
+    write_icharger(root / "good.txt", 130, seed=5)
+    return db
+
+
 @pytest.fixture
 def study(tmp_path, protocol):
     """A small plan, a passive calibration and a sheet whose first run is charged from the 406DUO log
     (ends at 16.763 V, far from the 15.4 V storage voltage), the second from a synthetic log that ends
     at the storage voltage, the third from the aborted 4010DUO log."""
-    db = tmp_path / "w.duckdb"
-    with Warehouse.open(db) as wh:
-        small_plan(wh, protocol)
-    for name in (DUO406, ABORTED):
-        shutil.copy(REAL / name, tmp_path / name)
-    write_icharger(tmp_path / "good.txt", 130, seed=5)
+    db = charger_lab(tmp_path, protocol)
     sheet = write_sheet(tmp_path / "sheet.csv", [row("D01-E01", mah="", charger_log=DUO406),
                                                  row("D01-E02", mah="", charger_log="good.txt"),
                                                  row("D01-E03", mah="", charger_log=ABORTED)])

@@ -67,7 +67,7 @@ def ingest(
         out.print(f"warning: {w}", markup=False)
     for f in report.flagged_charges:
         out.print(f"flagged: {f.line()}", markup=False)
-    pending = sum(f.decision == "pending" for f in report.flagged_charges)
+    pending = sum(f.pending for f in report.flagged_charges)
     if pending:
         out.print(f"{pending} flagged charge(s) excluded until accepted: hopstudy review --list-charges, then"
                   " --accept-charge PATH --reason TEXT or --reject-charge PATH --reason TEXT", markup=False)

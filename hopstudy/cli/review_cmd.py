@@ -44,17 +44,27 @@ def _print_queue(frame, fmt: str) -> None:
     out.print(f"{len(view)} jumps, {pending} pending")
 
 
+def _charge_line(r, decision: str) -> str:
+    integral = "-" if r.integrated_mah != r.integrated_mah or r.integrated_mah is None else f"{r.integrated_mah:.1f}"
+    return (f"{decision:8s} {r.charger_sha256[:12]} {r.path}: {r.flag_reason} (counter {r.counter_mah:g} mAh,"
+            f" integrated {integral} mAh)")
+
+
 def _print_charges(frame, fmt: str) -> None:
     cols = ["charger_sha256", "path", "decision", "flag_reason", "counter_mah", "integrated_mah", "decided_by",
-            "decided_at", "decision_reason"]
+            "decided_at", "decision_reason", "in_use"]
     view = frame[cols]
     if _printed_as_data(view, fmt):
         return
-    for r in view.itertuples(index=False):
-        integral = "-" if r.integrated_mah != r.integrated_mah or r.integrated_mah is None else f"{r.integrated_mah:.1f}"
-        out.print(f"{r.decision:8s} {r.charger_sha256[:12]} {r.path}: {r.flag_reason} (counter {r.counter_mah:g} mAh,"
-                  f" integrated {integral} mAh)", markup=False)
-    out.print(f"{len(view)} flagged charges, {int((view.decision == 'pending').sum())} pending", markup=False)
+    used, unused = view[view.in_use.astype(bool)], view[~view.in_use.astype(bool)]
+    for r in used.itertuples(index=False):
+        out.print(_charge_line(r, r.decision), markup=False)
+    if len(unused):
+        out.print("not used by any sheet or calibration (not pending review):", markup=False)
+    for r in unused.itertuples(index=False):
+        out.print("  " + _charge_line(r, "undecided" if r.decision == "pending" else r.decision), markup=False)
+    apart = f"; {len(unused)} not used by any sheet or calibration" if len(unused) else ""
+    out.print(f"{len(used)} flagged charges, {int((used.decision == 'pending').sum())} pending{apart}", markup=False)
 
 
 def _print_history(frame, fmt: str) -> None:
@@ -121,7 +131,7 @@ def review(
         str | None, typer.Option("--reject-charge", metavar="PATH_OR_SHA", help="Reject this flagged charge.")
     ] = None,
     list_charges: Annotated[
-        bool, typer.Option("--list-charges", help="List the flagged charges (pending first).")
+        bool, typer.Option("--list-charges", help="List the flagged charges (pending first; those no sheet or calibration names apart).")
     ] = False,
     by: Annotated[str | None, typer.Option("--by", help="Reviewer's name (default: the login name).")] = None,
     fmt: Annotated[str, typer.Option("--format", help="With a listing: table, csv or json.")] = "table",

@@ -258,7 +258,8 @@ def _quality_section(wh, known: set[str], raw: pd.DataFrame | None, tables: dict
          ("decided_by", "decided by", T)],
         caption="Charges whose counter and integrated current disagree, that are zero or near zero, or that ended "
                 "far from the storage voltage; they stay out of the energy statistics until accepted "
-                "(hopstudy review --accept-charge).", missing="No flagged charges.", limit=20)
+                "(hopstudy review --accept-charge). Logs no current sheet or calibration names come last, "
+                "not pending review.", missing="No flagged charges.", limit=20)
     statuses = report_sql.experiment_status_counts(wh, known)
     exp_status = build_table("experiment_status", "Experiments by energy status", statuses,
                              [("status", "status", T), ("experiments", "experiments", I)],

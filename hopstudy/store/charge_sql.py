@@ -26,14 +26,15 @@ def insert_charge_decision(wh: Warehouse, *, charger_sha256: str, decision: str,
 
 
 def flagged_charges(wh: Warehouse) -> pd.DataFrame:
-    """Every current flagged charge with the decision in force, pending first."""
+    """Every current flagged charge with the decision in force and whether a current sheet row or
+    calibration point names it (`in_use`): those in use first, pending first among them."""
     if not wh.has_relation("charge_review"):
         return pd.DataFrame(columns=["charger_sha256", "path", "flag_reason", "counter_mah", "integrated_mah",
-                                     "decision", "decided_by", "decided_at", "decision_reason"])
+                                     "decision", "decided_by", "decided_at", "decision_reason", "in_use"])
     return wh.query_df(
         "SELECT charger_sha256, path, flag_reason, counter_mah, integrated_mah, decision, decided_by, decided_at,"
-        " decision_reason FROM charge_review WHERE flag_reason IS NOT NULL"
-        " ORDER BY decision <> 'pending', path")
+        " decision_reason, in_use FROM charge_review WHERE flag_reason IS NOT NULL"
+        " ORDER BY NOT in_use, decision <> 'pending', path")
 
 
 def decision_history(wh: Warehouse, charger_sha256: str) -> pd.DataFrame:

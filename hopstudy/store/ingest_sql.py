@@ -490,9 +490,10 @@ def add_charge_flag(wh: Warehouse, sha256: str, reason: str) -> None:
 
 
 def current_charge_flags(wh: Warehouse, shas: list[str]) -> pd.DataFrame:
-    """path, flag_reason, counter_mah, integrated_mah and the decision in force of these current charges."""
+    """path, flag_reason, counter_mah, integrated_mah, the decision in force and whether a current sheet
+    row or calibration point names it (`in_use`) of these current charges."""
     return wh.query_df(
-        "SELECT charger_sha256, path, flag_reason, counter_mah, integrated_mah, decision FROM charge_review"
+        "SELECT charger_sha256, path, flag_reason, counter_mah, integrated_mah, decision, in_use FROM charge_review"
         " WHERE charger_sha256 IN (SELECT unnest(?::TEXT[])) ORDER BY path", [list(shas)])
 
 

@@ -145,12 +145,16 @@ def damage_reasons(wh: Warehouse, known: set[str]) -> pd.DataFrame | None:
 
 
 def flagged_charges(wh: Warehouse, known: set[str]) -> pd.DataFrame | None:
-    """The current flagged charges with both numbers and the decision in force, pending first."""
+    """The current flagged charges with both numbers and the decision in force, pending first; a charge no
+    current sheet row or calibration point names comes last, said so, and is never shown as pending."""
     if "charge_review" not in known:
         return None
     return wh.con.execute(
-        "SELECT path, flag_reason, counter_mah, integrated_mah, decision, coalesce(decided_by, '') AS decided_by"
-        " FROM charge_review WHERE flag_reason IS NOT NULL ORDER BY decision <> 'pending', path").df()
+        "SELECT path, flag_reason, counter_mah, integrated_mah,"
+        " CASE WHEN in_use THEN decision WHEN decision = 'pending' THEN 'not used by any sheet or calibration'"
+        " ELSE decision || '; not used by any sheet or calibration' END AS decision,"
+        " coalesce(decided_by, '') AS decided_by"
+        " FROM charge_review c WHERE flag_reason IS NOT NULL ORDER BY NOT in_use, c.decision <> 'pending', path").df()
 
 
 def passive_fit(wh: Warehouse, known: set[str]) -> tuple[dict | None, pd.DataFrame | None]:

@@ -32,15 +32,21 @@ _SECTIONS: tuple[tuple[str, tuple[str, ...], str], ...] = (
         FROM raw_files"""),
     ("charger_records", ("raw_files", "charger_records"),
      "SELECT count(*) AS charger_records FROM charger_records WHERE status = 'current'"),
+    # charges no current sheet row or calibration point names are counted apart, never as pending review
     ("charges", ("charge_review",), """
-        SELECT count(*) AS current, count(*) FILTER (WHERE flag_reason IS NOT NULL) AS flagged,
-               count(*) FILTER (WHERE decision = 'pending') AS pending,
-               count(*) FILTER (WHERE decision = 'accepted') AS accepted,
-               count(*) FILTER (WHERE decision = 'rejected') AS rejected,
+        SELECT count(*) FILTER (WHERE in_use) AS current,
+               count(*) FILTER (WHERE in_use AND flag_reason IS NOT NULL) AS flagged,
+               count(*) FILTER (WHERE in_use AND decision = 'pending') AS pending,
+               count(*) FILTER (WHERE in_use AND decision = 'accepted') AS accepted,
+               count(*) FILTER (WHERE in_use AND decision = 'rejected') AS rejected,
                coalesce(list({'path': path, 'sha256': charger_sha256, 'flag_reason': flag_reason,
                               'counter_mah': counter_mah, 'integrated_mah': integrated_mah, 'decision': decision}
-                             ORDER BY decision <> 'pending', path) FILTER (WHERE flag_reason IS NOT NULL), [])
-                 AS flagged_charges
+                             ORDER BY decision <> 'pending', path) FILTER (WHERE in_use AND flag_reason IS NOT NULL),
+                        []) AS flagged_charges,
+               count(*) FILTER (WHERE NOT in_use) AS not_used,
+               coalesce(list({'path': path, 'sha256': charger_sha256, 'flag_reason': flag_reason,
+                              'decision': decision} ORDER BY path) FILTER (WHERE NOT in_use), [])
+                 AS not_used_charges
         FROM charge_review"""),
     ("experiments", ("experiments",), f"""
         SELECT count(*) AS run, count(*) FILTER (WHERE status = 'ok') AS usable,
