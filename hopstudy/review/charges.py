@@ -5,7 +5,9 @@ from the storage voltage is flagged at ingest and excluded from the energy table
 accepts it (a passive-draw calibration point with such a charge is out of the fit the same way, and a
 decision re-fits the calibrations that name the log). A decision is appended (never overwritten) with who, when and why, tied to the charger
 log's SHA-256 and to the flag it was made on: the same bytes keep their decision, changed bytes or a
-changed flag make the charge pending again while the old decision stays in the history.
+changed flag make the charge pending again while the old decision stays in the history. A charge that
+no current sheet row or calibration point names is listed apart and is not pending review (its
+decisions stay in force for its bytes, for when a sheet names it again).
 """
 
 from __future__ import annotations
@@ -79,5 +81,6 @@ def reject_charge(wh: Warehouse, path_or_sha: str, by: str, reason: str) -> Char
 
 
 def flagged_charges(wh: Warehouse) -> pd.DataFrame:
-    """Every current flagged charge with both numbers and the decision in force, pending first."""
+    """Every current flagged charge with both numbers, the decision in force and `in_use`: the ones a
+    current sheet row or calibration point names first (pending first among them)."""
     return charge_sql.flagged_charges(wh)
