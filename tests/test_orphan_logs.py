@@ -6,6 +6,7 @@ review; once a sheet names it again it is back with the others, and decisions ma
 from __future__ import annotations
 
 import json
+import shutil
 
 import pytest
 from conftest import run_cli
@@ -147,25 +148,35 @@ def test_a_log_ingested_before_its_sheet_is_shown_not_used_until_the_sheet_names
     assert listed_charges(db, root)[aborted]["in_use"] is True
 
 
+DURATIONS_MIN = (20, 24, 30, 40, 50, 60, 36)
+
+
+def calibration_lab(root, protocol):
+    """A small stored plan and seven charger logs of passive-draw calibrations; the last (36 min) ended
+    at 16.7 V, far from the storage voltage, so its charge is flagged. Returns the warehouse's path and a
+    function writing passive.csv with the seven durations charged from p0..p5 and the log it is given."""
+    db = root / "w.duckdb"
+    with Warehouse.open(db) as wh:
+        small_plan(wh, protocol)
+    for i, d in enumerate(DURATIONS_MIN):
+        write_icharger(root / f"p{i}.txt", round(20 + 5.52 * d) + (9 if i == 6 else 0), seed=i,
+                       target_v=16.7 if i == 6 else 15.4)
+
+    def calibration(last: str) -> str:
+        logs = [f"p{i}.txt" for i in range(6)] + [last]
+        lines = ["date,duration_min,charger_log"] + [f"2021-02-26,{d},{g}" for d, g in zip(DURATIONS_MIN, logs)]
+        (root / "passive.csv").write_text("\n".join(lines) + "\n")
+        return "passive.csv"
+
+    return db, calibration
+
+
 def test_a_flagged_log_a_corrected_calibration_no_longer_names_is_not_pending(tmp_path, protocol):
     """A passive-draw calibration point charged from a log that ended far from the storage voltage: the
     charge is pending review while the calibration names it, not used once the corrected calibration
     names another log, pending again once it is named again."""
-    db = tmp_path / "w.duckdb"
-    with Warehouse.open(db) as wh:
-        small_plan(wh, protocol)
-    durations = (20, 24, 30, 40, 50, 60, 36)
-    for i, d in enumerate(durations):
-        write_icharger(tmp_path / f"p{i}.txt", round(20 + 5.52 * d) + (9 if i == 6 else 0), seed=i,
-                       target_v=16.7 if i == 6 else 15.4)
+    db, calibration = calibration_lab(tmp_path, protocol)
     write_icharger(tmp_path / "p6b.txt", round(20 + 5.52 * 36), seed=16)
-
-    def calibration(last: str) -> str:
-        logs = [f"p{i}.txt" for i in range(6)] + [last]
-        lines = ["date,duration_min,charger_log"] + [f"2021-02-26,{d},{g}" for d, g in zip(durations, logs)]
-        (tmp_path / "passive.csv").write_text("\n".join(lines) + "\n")
-        return "passive.csv"
-
     flagged = str(tmp_path.resolve() / "p6.txt")
     cli(db, tmp_path, "ingest", calibration("p6.txt"))
     st = status_json(db, tmp_path)
@@ -203,3 +214,22 @@ def test_the_report_lists_a_log_no_sheet_names_last_and_not_as_pending(lab):
     assert [(r[0], r[4]) for r in table.rows] == [  # undecided first, then by path
         (ABORTED, "not used by any sheet or calibration"),
         (DUO406, "accepted; not used by any sheet or calibration")]
+
+
+def test_a_copy_of_a_calibrations_log_ingested_alone_is_not_used_and_the_refit_counts_each_point_once(
+        tmp_path, protocol):
+    """The same bytes as a calibration's flagged log, ingested on their own under another path: the copy
+    is not used by any sheet or calibration (the original stays pending), and accepting the charge (the
+    decision follows the bytes) re-fits the calibration from its seven points, each once."""
+    db, calibration = calibration_lab(tmp_path, protocol)
+    cli(db, tmp_path, "ingest", calibration("p6.txt"))
+    shutil.copy(tmp_path / "p6.txt", tmp_path / "p6-copy.txt")
+    cli(db, tmp_path, "ingest", "p6-copy.txt")
+    st = status_json(db, tmp_path)
+    assert [f["path"] for f in st["flagged_charges"]] == [str(tmp_path.resolve() / "p6.txt")]
+    assert (st["pending"], [f["path"] for f in st["not_used_charges"]]) == (1, [str(tmp_path.resolve() / "p6-copy.txt")])
+
+    cli(db, tmp_path, "review", "--accept-charge", "p6.txt", "--by", "lab", "--reason", "pack checked")
+    with Warehouse.open(db, read_only=True) as wh:
+        n, fits = wh.con.execute("SELECT n, (SELECT count(*) FROM passive_fits) FROM passive_fit_current").fetchone()
+    assert (n, fits) == (7, 2)

@@ -238,11 +238,13 @@ def passive_files_naming(wh: Warehouse, charger_sha256: str) -> list[str]:
 
 
 def passive_points(wh: Warehouse, passive_sha256: str) -> pd.DataFrame:
-    """The current points of one calibration file, each with its charge's flag and the decision in force."""
+    """The current points of one calibration file, each once with its charge's flag and the decision in
+    force (both follow the log's bytes, so a copy of the log under another path gives the same)."""
     return wh.query_df(
         "SELECT p.line_no, p.date, p.duration_min, p.charged_mah, p.charger_path, p.charger_sha256, p.notes,"
         " c.flag_reason AS charge_flag, c.decision AS charge_decision"
-        " FROM passive_calibrations p LEFT JOIN charge_review c ON c.charger_sha256 = p.charger_sha256"
+        " FROM passive_calibrations p LEFT JOIN (SELECT DISTINCT ON (charger_sha256) charger_sha256, flag_reason,"
+        " decision FROM charge_review ORDER BY charger_sha256, path) c ON c.charger_sha256 = p.charger_sha256"
         " WHERE p.source_sha256 = ? AND p.status = 'current' ORDER BY p.line_no", [passive_sha256])
 
 
