@@ -238,11 +238,13 @@ def passive_files_naming(wh: Warehouse, charger_sha256: str) -> list[str]:
 
 
 def passive_points(wh: Warehouse, passive_sha256: str) -> pd.DataFrame:
-    """The current points of one calibration file, each with its charge's flag and the decision in force."""
+    """The current points of one calibration file, each once with its charge's flag and the decision in
+    force (both follow the log's bytes, so a copy of the log under another path gives the same)."""
     return wh.query_df(
         "SELECT p.line_no, p.date, p.duration_min, p.charged_mah, p.charger_path, p.charger_sha256, p.notes,"
         " c.flag_reason AS charge_flag, c.decision AS charge_decision"
-        " FROM passive_calibrations p LEFT JOIN charge_review c ON c.charger_sha256 = p.charger_sha256"
+        " FROM passive_calibrations p LEFT JOIN (SELECT DISTINCT ON (charger_sha256) charger_sha256, flag_reason,"
+        " decision FROM charge_review ORDER BY charger_sha256, path) c ON c.charger_sha256 = p.charger_sha256"
         " WHERE p.source_sha256 = ? AND p.status = 'current' ORDER BY p.line_no", [passive_sha256])
 
 
@@ -490,9 +492,10 @@ def add_charge_flag(wh: Warehouse, sha256: str, reason: str) -> None:
 
 
 def current_charge_flags(wh: Warehouse, shas: list[str]) -> pd.DataFrame:
-    """path, flag_reason, counter_mah, integrated_mah and the decision in force of these current charges."""
+    """path, flag_reason, counter_mah, integrated_mah, the decision in force and whether a current sheet
+    row or calibration point names it (`in_use`) of these current charges."""
     return wh.query_df(
-        "SELECT charger_sha256, path, flag_reason, counter_mah, integrated_mah, decision FROM charge_review"
+        "SELECT charger_sha256, path, flag_reason, counter_mah, integrated_mah, decision, in_use FROM charge_review"
         " WHERE charger_sha256 IN (SELECT unnest(?::TEXT[])) ORDER BY path", [list(shas)])
 
 
