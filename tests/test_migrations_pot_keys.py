@@ -13,7 +13,7 @@ import pyarrow as pa
 from hopstudy.ingest.stringpot import read_pot_log
 from hopstudy.ingest_stage import ingest_paths
 from hopstudy.store import jumps_sql
-from hopstudy.store.db import Warehouse, migrations
+from hopstudy.store.db import Warehouse, latest_version, migrations
 from hopstudy.synth.potlog import PotDamage, parametric_apex_com_m, write_pot_log
 
 VIEW_ORDER = "ORDER BY source_sha256, segment, line_no"
@@ -90,7 +90,7 @@ def test_a_0013_warehouse_upgrades_to_pot_log_keys_with_pot_samples_unchanged(tm
     con.close()
 
     with Warehouse.open(path) as wh:
-        assert wh.schema_version() == 14
+        assert wh.schema_version() == latest_version()
         assert wh.con.execute("DESCRIBE pot_samples").fetchall() == before_cols
         after = wh.con.sql(f"SELECT * FROM pot_samples {VIEW_ORDER}").to_arrow_table()
         assert after.equals(before)
@@ -121,6 +121,6 @@ def test_a_0013_warehouse_without_pot_logs_upgrades_to_empty_keys(tmp_path):
     path = tmp_path / "empty.duckdb"
     _old_warehouse(path)
     with Warehouse.open(path) as wh:
-        assert wh.schema_version() == 14
+        assert wh.schema_version() == latest_version()
         assert wh.con.execute("SELECT count(*) FROM pot_log_keys").fetchone()[0] == 0
         assert wh.con.execute("SELECT count(*) FROM pot_samples").fetchone()[0] == 0

@@ -8,6 +8,7 @@ migrations in `migrations/` (files `NNNN_name.sql`, each applied once, recorded 
 
 from __future__ import annotations
 
+import functools
 import os
 import re
 import time
@@ -71,6 +72,13 @@ def migrations() -> list[Migration]:
     return found
 
 
+@functools.cache
+def latest_version() -> int:
+    """The highest packaged migration version (from the file names alone)."""
+    return max(int(m.group(1)) for entry in resources.files("hopstudy.store").joinpath("migrations").iterdir()
+               if (m := _MIGRATION_NAME.match(entry.name)))
+
+
 def _is_lock_error(exc: Exception) -> bool:
     text = str(exc).lower()
     return "lock" in text and ("conflicting" in text or "could not set" in text)
@@ -114,7 +122,23 @@ class Warehouse:
         wh = cls(target, con, read_only)
         if not read_only:
             wh.migrate()
+        elif str(target) != ":memory:" and 0 < wh.schema_version() < latest_version():
+            wh.close()
+            cls._upgrade(target, wait_s)
+            return cls.open(target, read_only=True, wait_s=wait_s, config=config)
         return wh
+
+    @classmethod
+    def _upgrade(cls, target: Path, wait_s: float) -> None:
+        """Bring a warehouse written by an earlier hopstudy up to this one's schema before a read-only
+        command reads it (its views would otherwise not have the columns this code reads); the data
+        is not touched. Refused in one line when the file cannot be written now."""
+        try:
+            cls.open(target, wait_s=wait_s).close()
+        except HopstudyError as exc:
+            raise HopstudyError(
+                f"{target}: the warehouse was written by an earlier hopstudy and must be upgraded to this one's"
+                f" schema before it can be read, which failed: {str(exc).splitlines()[0]}") from exc
 
     def __enter__(self) -> Self:
         return self
