@@ -147,22 +147,21 @@ def measured_ce_means(wh, onto: dict[str, str]) -> dict[float, float]:
     mapped onto it (like the simulated side of the calibration); empty if none."""
     if not wh.has_relation("experiments") or not onto:
         return {}
-    rows = wh.con.execute(  # no condition filter in SQL: it would change the order the means are summed in
-        "SELECT c.extension_stiffness_n_per_m AS k, c.condition_id, avg(e.joules_per_jump) AS condition_mean,"
-        " sum(e.joules_per_jump), count(e.joules_per_jump)"
+    rows = wh.con.execute(
+        "SELECT c.extension_stiffness_n_per_m AS k, c.condition_id, e.joules_per_jump"
         " FROM experiments e JOIN conditions c USING (condition_id)"
-        " WHERE c.controller = 'CE' AND e.status = 'ok' AND e.joules_per_jump IS NOT NULL GROUP BY 1, 2"
-        " ORDER BY 1, 2"
+        " WHERE c.controller = 'CE' AND e.status = 'ok' AND e.joules_per_jump IS NOT NULL"
+        " AND list_contains(?, c.condition_id)",
+        [list(onto)],
     ).fetchall()
-    parts: dict[tuple[float, str], list[tuple[float, float, int]]] = {}
-    for k, cid, mean, total, n in rows:
-        if cid in onto:
-            parts.setdefault((float(k), onto[cid]), []).append((float(mean), float(total), int(n)))
+    values: dict[tuple[float, str], list[float]] = {}
+    for k, cid, joules in rows:
+        values.setdefault((float(k), onto[cid]), []).append(float(joules))
     by_stiffness: dict[float, list[float]] = {}
-    for (k, _), got in parts.items():
-        pooled = got[0][0] if len(got) == 1 else sum(t for _, t, _ in got) / sum(n for _, _, n in got)
-        by_stiffness.setdefault(k, []).append(pooled)
-    return {k: sum(means) / len(means) for k, means in by_stiffness.items()}
+    for (k, _), got in sorted(values.items()):
+        by_stiffness.setdefault(k, []).append(math.fsum(got) / len(got))
+    # exact sums: the means do not depend on the order the warehouse returns the rows in
+    return {k: math.fsum(means) / len(means) for k, means in by_stiffness.items()}
 
 
 def conditions_of(wh, condition_ids: list[str]) -> list[dict]:
