@@ -30,13 +30,24 @@ def _is_missing(v: Any) -> bool:
         return False
 
 
-def fmt_p(v: Any) -> str:
+def p_text(p: float, alpha: float | None = None, short: bool = False) -> str:
+    """A p-value as the report prints it: "< 0.001", else three decimals (two from 0.1 on with `short`);
+    where that rounding would put it on the other side of alpha (0.0496 as 0.050 at alpha 0.05, beside a
+    verdict that it is below), as many more decimals as keep it on its own side."""
+    if p < 0.001:
+        return "< 0.001"
+    decimals = 2 if short and p >= 0.1 else 3
+    text = f"{p:.{decimals}f}"
+    while alpha is not None and decimals < 9 and (float(text) < alpha) != (p < alpha):
+        decimals += 1
+        text = f"{p:.{decimals}f}"
+    return text
+
+
+def fmt_p(v: Any, alpha: float | None = None) -> str:
     if _is_missing(v):
         return DASH
-    v = float(v)
-    if v < 0.001:
-        return "<\u00a00.001"
-    return f"{v:.3f}"
+    return p_text(float(v), alpha).replace("< ", "<\u00a0")
 
 
 def fmt_num(digits: int) -> Callable[[Any], str]:
@@ -136,7 +147,8 @@ def build_table(key: str, title: str, df: pd.DataFrame | None, spec: Sequence[tu
         return Table(key, title, caption, [], [], missing=missing or "Not computed yet.", note=note, paper=quoted)
     cols = [(c, h, f) for c, h, f in spec if c in df.columns]
     shown = df if limit is None else df.head(limit)
-    rows = [[f(r[c]) for c, _, f in cols] for _, r in shown.iterrows()]
+    shown_p = (lambda v: fmt_p(v, alpha)) if alpha is not None else fmt_p
+    rows = [[(shown_p if f is P else f)(r[c]) for c, _, f in cols] for _, r in shown.iterrows()]
     footnotes: dict[str, int] = {}
     if "note" in shown.columns and shown["note"].notna().any():
         marks = []

@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from hopstudy.report.paper import QUOTES, Quote
-from hopstudy.report.tables import finite
+from hopstudy.report.tables import finite, p_text
 
 Z95 = 1.959963984540054
 
@@ -115,19 +115,19 @@ def plural(n: int, one: str, many: str | None = None) -> str:
     return f"{n} {one if n == 1 else (many or one + 's')}"
 
 
-def _p(p: float) -> str:
-    return "p < 0.001" if p < 0.001 else f"p = {_p_value(p)}"
+def _p(p: float, alpha: float) -> str:
+    return "p < 0.001" if p < 0.001 else f"p = {_p_value(p, alpha)}"
 
 
-def _p_value(p: float) -> str:
-    return "< 0.001" if p < 0.001 else f"{p:.3f}" if p < 0.1 else f"{p:.2f}"
+def _p_value(p: float, alpha: float) -> str:
+    return p_text(p, alpha, short=True)
 
 
-def _p_span(ps: Sequence[float]) -> str:
+def _p_span(ps: Sequence[float], alpha: float) -> str:
     ps = sorted(float(p) for p in ps)
-    if len(ps) == 1 or _p_value(ps[0]) == _p_value(ps[-1]):
-        return _p(ps[0])
-    return f"p from {_p_value(ps[0])} to {_p_value(ps[-1])}"
+    if len(ps) == 1 or _p_value(ps[0], alpha) == _p_value(ps[-1], alpha):
+        return _p(ps[0], alpha)
+    return f"p from {_p_value(ps[0], alpha)} to {_p_value(ps[-1], alpha)}"
 
 
 def _levels(values: Sequence[float], fmt: str, unit: str) -> str:
@@ -257,7 +257,7 @@ def coefficient_verdict(design: Design, table1: pd.DataFrame | None, by_ad: pd.D
             continue
         eta = f", eta\u00b2 = {r.eta_squared:.2f}" if finite(getattr(r, "eta_squared", None)) else ""
         details.append(f"{name}: F({int(r.df_between)}, {int(r.df_within)}) = {r.f_statistic:.2f}, "
-                       f"{_p(r.p_value)}{eta}.")
+                       f"{_p(r.p_value, alpha)}{eta}.")
     spread = ""
     sba = _rows(by_ad, "savings_pct")
     if sba is not None:
@@ -273,7 +273,7 @@ def coefficient_verdict(design: Design, table1: pd.DataFrame | None, by_ad: pd.D
                        f"{design.cells(n)} (see the notes of Table 1).", tuple(details), QUOTES["table1"])
     below = int((tested["p_value"] < alpha).sum())
     head = f"one-way ANOVA across the {k} AD coefficients ({levels}) in {design.cells(len(tested))}, " \
-           f"{_p_span(tested['p_value'])}"
+           f"{_p_span(tested['p_value'], alpha)}"
     if below == 0:
         text = f"No detectable effect: {head}, none below {alpha:g}{spread}."
         answer = "no"
@@ -393,9 +393,9 @@ def height_verdict(design: Design, heights: pd.DataFrame | None, margin_mm: floa
               if finite(getattr(r, "diff_ci_low_mm", None)) else "")
         test = ""
         if has_test and finite(r.noninferiority_p_value):
-            test = f", non-inferiority {_p(r.noninferiority_p_value)}"
+            test = f", non-inferiority {_p(r.noninferiority_p_value, alpha)}"
             if finite(getattr(r, "equivalence_p_value", None)):
-                test += f", equivalence (TOST) {_p(r.equivalence_p_value)}"
+                test += f", equivalence (TOST) {_p(r.equivalence_p_value, alpha)}"
         details.append(f"{name}: AD - CE {r.diff_mm:+.1f} mm{ci}, {int(r.n_ad)} AD and {int(r.n_ce)} CE "
                        f"jumps{test}.")
     if margin_mm is None:
@@ -406,7 +406,7 @@ def height_verdict(design: Design, heights: pd.DataFrame | None, margin_mm: floa
     if has_test:
         ok = tested["noninferior"].fillna(False).astype(bool)
         ps = tested["noninferiority_p_value"].dropna()
-        how = (f"one-sided non-inferiority test at alpha {alpha:g}, {_p_span(ps)}" if len(ps)
+        how = (f"one-sided non-inferiority test at alpha {alpha:g}, {_p_span(ps, alpha)}" if len(ps)
                else "one-sided non-inferiority test")
         if "equivalence_p_value" in tested.columns and tested["equivalence_p_value"].notna().any():
             eq = tested["equivalence_p_value"].dropna()
