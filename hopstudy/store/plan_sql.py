@@ -126,12 +126,9 @@ PLAN_VS_ACTUAL_COLUMNS = ("experiment_id", "plan_id", "day", "slot", "condition_
 # version of the plan's design count ($versions): another study in the same warehouse reuses the
 # experiment ids.
 _PLAN_VS_ACTUAL = """
-WITH target AS (
-    SELECT plan_id, protocol_id FROM plans
-    WHERE plan_id = coalesce($plan_id, (SELECT plan_id FROM plans ORDER BY created_at DESC LIMIT 1))
-), slots AS (
+WITH slots AS (
     SELECT s.experiment_id, s.plan_id, s.day, s.slot, s.condition_id
-    FROM plan_slots s JOIN conditions c USING (condition_id) JOIN target t USING (plan_id)
+    FROM plan_slots s JOIN conditions c USING (condition_id) WHERE s.plan_id = $plan_id
 ), runs AS (
     SELECT e.experiment_id, e.plan_id, e.condition_id, e.date,
            row_number() OVER (ORDER BY e.date, e.source_sha256, e.line_no) AS pos
@@ -159,13 +156,16 @@ SELECT experiment_id, plan_id, day, slot, condition_id, runs, first_date, status
 ) ORDER BY part, o1, o2"""
 
 
+# The columns of a stored condition that the design comparisons read (`hopstudy.versions`)
+CONDITION_COLUMNS = ("protocol_id, condition_id, code, foot_radius_m, extension_gain, extension_stiffness_n_per_m,"
+                     " controller, ad_gain, ad_coefficient_kg_per_s")
+
+
 def versions_of_design(wh: Warehouse, protocol_id: str) -> list[str]:
     """The stored protocol versions with the design of this version (itself always among them)."""
     from hopstudy.versions import same_design
 
-    cur = wh.con.execute(
-        "SELECT protocol_id, condition_id, code, foot_radius_m, extension_gain, extension_stiffness_n_per_m,"
-        " controller, ad_gain, ad_coefficient_kg_per_s FROM conditions ORDER BY protocol_id, study_order")
+    cur = wh.con.execute(f"SELECT {CONDITION_COLUMNS} FROM conditions ORDER BY protocol_id, study_order")
     names = [d[0] for d in cur.description]
     by_version: dict[str, list[dict]] = {}
     for values in cur.fetchall():
@@ -175,9 +175,10 @@ def versions_of_design(wh: Warehouse, protocol_id: str) -> list[str]:
 
 
 def _plan_vs_actual(wh: Warehouse, plan_id: str | None):
-    row = wh.con.execute("SELECT protocol_id FROM plans WHERE plan_id = coalesce(?, (SELECT plan_id FROM plans"
-                         " ORDER BY created_at DESC LIMIT 1))", [plan_id]).fetchone()
-    versions = versions_of_design(wh, row[0]) if row else []
+    """The query of this plan (the newest when None) against the runs of its design's versions."""
+    row = wh.con.execute("SELECT plan_id, protocol_id FROM plans WHERE plan_id = coalesce(?, (SELECT plan_id"
+                         " FROM plans ORDER BY created_at DESC LIMIT 1))", [plan_id]).fetchone()
+    plan_id, versions = (row[0], versions_of_design(wh, row[1])) if row else (plan_id, [])
     return wh.con.execute(_PLAN_VS_ACTUAL, {"plan_id": plan_id, "versions": versions})
 
 

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from hopstudy.errors import HopstudyError
+from hopstudy.store.plan_sql import CONDITION_COLUMNS
 
 if TYPE_CHECKING:  # a sweep stores its predictions without pandas
     import pandas as pd
@@ -166,10 +167,8 @@ def measured_ce_means(wh, onto: dict[str, str]) -> dict[float, float]:
 
 def conditions_of(wh, condition_ids: list[str]) -> list[dict]:
     """The stored conditions of the given ids, with their codes and physical values."""
-    cur = wh.con.execute(
-        "SELECT protocol_id, condition_id, code, foot_radius_m, extension_gain, extension_stiffness_n_per_m,"
-        " controller, ad_gain, ad_coefficient_kg_per_s FROM conditions WHERE list_contains(?, condition_id)"
-        " ORDER BY protocol_id, study_order", [condition_ids])
+    cur = wh.con.execute(f"SELECT {CONDITION_COLUMNS} FROM conditions WHERE list_contains(?, condition_id)"
+                         " ORDER BY protocol_id, study_order", [condition_ids])
     names = [d[0] for d in cur.description]
     return [dict(zip(names, row)) for row in cur.fetchall()]
 

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 
 from hopstudy.errors import HopstudyError
 from hopstudy.store.db import Warehouse
+from hopstudy.store.plan_sql import CONDITION_COLUMNS
 
 if TYPE_CHECKING:  # pandas loads with the analysis, not with `hopstudy status`
     import pandas as pd
@@ -90,11 +91,8 @@ def newest_protocol_id(wh: Warehouse) -> str | None:
 
 def load_conditions(wh: Warehouse, protocol_id: str) -> pd.DataFrame:
     """Stored conditions of one protocol version."""
-    return wh.con.execute(
-        "SELECT protocol_id, condition_id, code, foot_radius_m, extension_gain, extension_stiffness_n_per_m,"
-        " controller, ad_gain, ad_coefficient_kg_per_s FROM conditions WHERE protocol_id = ? ORDER BY study_order",
-        [protocol_id],
-    ).df()
+    return wh.con.execute(f"SELECT {CONDITION_COLUMNS} FROM conditions WHERE protocol_id = ? ORDER BY study_order",
+                          [protocol_id]).df()
 
 
 def load_experiments(wh: Warehouse, condition_ids: list[str]) -> pd.DataFrame:
